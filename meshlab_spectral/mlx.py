@@ -466,6 +466,8 @@ def segment_filter_xml(n_segments=None, preset=None, **params):
         t = spec[k][0]
         if isinstance(v, bool):
             v = "true" if v else "false"
+        elif v is None:
+            v = "null"
         elif isinstance(v, (tuple, list)):
             import json
 

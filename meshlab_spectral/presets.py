@@ -29,6 +29,8 @@ OPTION_DOCS = {
     "normalize_rows": "Ng-Jordan-Weiss row normalisation of the embedding",
     "multi_sweep": "sweep every embedding column and keep the best cut",
     "split_order": "which part to split next: faces | area | cheeger",
+    "forced_score": "target count: a leaf whose best cut scores above this has no natural boundary (forced cut)",
+    "forced_balance": "balance exponent of forced cuts (null = off): favours cutting off small pieces",
     "min_faces": "smallest part a cut may create, in faces",
     "min_fraction": "smallest part a cut may create, as a fraction of the mesh's faces",
     "max_score": "automatic stopping: split only while ratio * sqrt(faces) <= this",
@@ -60,6 +62,8 @@ PRESETS = {
         min_faces=1,
         min_fraction=0.0,
         max_score=0.15,
+        forced_score=0.17,
+        forced_balance=None,
         max_segments=64,
         solver="auto",
         warm_start=False,
@@ -82,6 +86,9 @@ PRESETS = {
 #:   eigenvectors, the Fiedler vector only gives the most balanced cut;
 #: - balance 0.7: a generalised ratio that penalises small sides less, with a
 #:   floor of 0.5 % of the faces per side (min_fraction);
+#: - forced cuts at balance 0.2: with a target count, a part without a natural
+#:   boundary (best cut scoring above 0.17) loses a small piece instead of
+#:   being halved;
 #: - refine_rounds / min_fragment_fraction: boundary clean-up;
 #: - coarsening to ~3000 aggregates above 5000 faces (fast, and the large-mesh path).
 PRESETS["default"] = dict(
@@ -93,6 +100,7 @@ PRESETS["default"] = dict(
     n_vectors=4,
     balance=0.7,
     min_fraction=0.005,
+    forced_balance=0.2,
     refine_rounds=2,
     min_fragment_fraction=0.01,
     # Calibrated on the tuning half (benchmarks/calibrate_auto.py): 0.14 puts

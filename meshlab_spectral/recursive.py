@@ -27,6 +27,13 @@ has ``score = ratio * sqrt(n_leaf_faces) <= max_score`` and both sides keep at
 least ``min_faces`` faces; ``score`` is roughly independent of the
 tessellation density (a cut through ``P / h`` edges of a part of ``a / h**2``
 faces). The recursion also stops at ``max_segments``.
+
+Forced cuts (``n_segments`` given): when the count asks for more parts than
+the mesh has natural boundaries, some leaf must be cut although its best cut
+scores above ``forced_score``. Such a cut is chosen with a smaller balance
+exponent (``forced_balance``): it cuts off a small piece rather than halving
+a part through its middle, which is how people segment (a fish's body stays
+whole), and a wrong small cut costs little in every benchmark metric.
 """
 
 from __future__ import annotations
@@ -79,7 +86,8 @@ class Split:
     cut : float, weight of the cut edges.
     sizes : (int, int), faces on each side.
     areas : (float, float), area of each side.
-    kind : "cut" or "component".
+    kind : "cut", "forced" (made at ``forced_balance``, see
+        :func:`recursive_bisection`) or "component".
     """
 
     node: int
@@ -189,7 +197,8 @@ def _largest_piece_rule(adj, mask, area, max_rounds=4):
 
 
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
-             min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0):
+             min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
+             forced_ratio=np.inf, forced_balance=None):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -205,13 +214,19 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         keep the lowest ratio, instead of column 1 only.
     normalize : bool, Ng-Jordan-Weiss row normalisation.
     balance : float, see :func:`meshlab_spectral.cheeger.cheeger_sweep`.
+    forced_ratio : float
+        When the best ratio at ``balance`` exceeds this (the graph has no
+        natural part boundary), the cut is chosen again from the same sweep
+        orderings with the exponent ``forced_balance``.
+    forced_balance : float, optional, the exponent of such forced cuts.
 
     Returns
     -------
     mask : (n,) bool array, one side of the cut.
-    ratio : float
+    ratio : float, the ratio at ``balance`` (also for a forced cut).
     cut : float
     y : (n,) float array, the sweep weight that gave the cut.
+    forced : bool, whether the cut was re-chosen at ``forced_balance``.
     """
     n = adjacency.shape[0]
     if area is None:
@@ -225,25 +240,32 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         y, _, _ = fiedler_vector(adjacency, n_vectors, solver=solver, seed=seed,
                                  initial=initial, normalize=normalize)
         columns = [y]
-    best = None
-    for y in columns:
-        sweep = cheeger_sweep(adjacency, y, volume=volume, min_side=min_side, balance=balance)
-        if best is None or sweep.ratio < best[0].ratio:
-            best = (sweep, y)
-    sweep, y = best
+    def sweep_columns(p):
+        best = None
+        for y in columns:
+            sweep = cheeger_sweep(adjacency, y, volume=volume, min_side=min_side, balance=p)
+            if best is None or sweep.ratio < best[0].ratio:
+                best = (sweep, y)
+        return best
+
+    sweep, y = sweep_columns(balance)
+    forced = forced_balance is not None and sweep.ratio > forced_ratio
+    if forced:
+        sweep, y = sweep_columns(forced_balance)
     mask = _largest_piece_rule(adjacency, sweep.mask, area)
     if mask.all() or not mask.any():
         mask = sweep.mask
-    if mask is sweep.mask:
-        return mask, sweep.ratio, sweep.cut, y
-    return mask, cheeger_ratio(adjacency, mask, volume, balance), cut_weight(adjacency, mask), y
+    if mask is sweep.mask and not forced:
+        return mask, sweep.ratio, sweep.cut, y, forced
+    return (mask, cheeger_ratio(adjacency, mask, volume, balance), cut_weight(adjacency, mask),
+            y, forced)
 
 
 def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
                         split_order="faces", n_vectors=2, solver="auto", seed=0,
                         min_faces=1, max_score=np.inf, max_segments=64,
                         multi_sweep=False, normalize=True, warm_start=True, progress=None,
-                        node_faces=None, balance=1.0):
+                        node_faces=None, balance=1.0, forced_score=np.inf, forced_balance=None):
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -262,6 +284,14 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     warm_start : bool, start each child's eigensolve from the parent's ``y``.
     progress : callable(n_done, n_total), optional.
     balance : float, exponent of the generalised Cheeger ratio (1 = Cheeger).
+    forced_score, forced_balance : float
+        With ``n_segments`` given, a leaf whose best cut scores above
+        ``forced_score`` has no natural part boundary, yet may have to be cut
+        to reach the count: such a cut is re-chosen with the smaller exponent
+        ``forced_balance``, which favours cutting off a small piece over
+        splitting the part through its middle (a wrong small cut disagrees
+        with a person's segmentation on far fewer face pairs). Ignored by the
+        automatic mode, which does not make such cuts at all.
     node_faces : (n,) int array, faces per node (coarsened graphs); ones by default.
         Used for ``split_order="faces"``, ``min_faces`` and the stopping score.
 
@@ -322,11 +352,12 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         if warm_start and node_id in parent_y:
             init = parent_y[node_id]
         t_wall, t_cpu = time.perf_counter(), time.process_time()
-        mask, ratio, cut, y = best_cut(sub, n_vectors=n_vectors, solver=solver, seed=seed,
-                                       volume=vol_all[idx] if volume is not None else None,
-                                       area=area[idx], min_side=min_side,
-                                       multi_sweep=multi_sweep, initial=init,
-                                       normalize=normalize, balance=balance)
+        mask, ratio, cut, y, forced = best_cut(
+            sub, n_vectors=n_vectors, solver=solver, seed=seed,
+            volume=vol_all[idx] if volume is not None else None, area=area[idx],
+            min_side=min_side, multi_sweep=multi_sweep, initial=init, normalize=normalize,
+            balance=balance, forced_ratio=forced_score / np.sqrt(n_node_faces),
+            forced_balance=forced_balance if n_segments is not None else None)
         hier.solve_seconds[0] += time.perf_counter() - t_wall
         hier.solve_seconds[1] += time.process_time() - t_cpu
         small = min(nf[idx][mask].sum(), nf[idx][~mask].sum())
@@ -334,7 +365,8 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         if small < min_faces:
             fallback, mask = mask, None
         score = ratio * np.sqrt(n_node_faces)
-        cands[node_id] = _Candidate(mask, ratio, score, cut, "cut", y, fallback)
+        cands[node_id] = _Candidate(mask, ratio, score, cut, "forced" if forced else "cut", y,
+                                    fallback)
         return cands[node_id]
 
     def priority(node_id):

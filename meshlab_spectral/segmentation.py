@@ -215,7 +215,9 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
         min_faces=min_faces, max_score=float(params["max_score"]),
         max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
         normalize=bool(params["normalize_rows"]), warm_start=bool(params["warm_start"]),
-        progress=progress, node_faces=node_faces, balance=float(params["balance"]))
+        progress=progress, node_faces=node_faces, balance=float(params["balance"]),
+        forced_score=float(params["forced_score"]),
+        forced_balance=None if params["forced_balance"] is None else float(params["forced_balance"]))
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")

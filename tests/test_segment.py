@@ -151,3 +151,43 @@ def test_requested_count_is_reached_even_when_min_fraction_forbids_every_cut(cha
     k1, k2 = principal_curvatures(v, f)
     seg = ms_.segment(v, f, k1, k2, n_segments=4, preset="paper", min_fraction=0.2)
     assert seg.n_segments == 4
+
+
+def _ellipsoid():
+    # No part boundary anywhere: every cut of it is a forced one.
+    return synthetic.revolution_mesh(lambda z: np.sqrt(np.clip(1 - (z / 2) ** 2, 0, None)),
+                                     -2.0, 2.0, n_rings=64, n_around=48)
+
+
+def test_forced_cut_takes_a_small_piece_instead_of_halving():
+    v, f = _ellipsoid()
+    k1, k2 = principal_curvatures(v, f)
+    seg = ms_.segment(v, f, k1, k2, n_segments=2)
+    split = seg.hierarchy.splits[0]
+    assert split.kind == "forced"
+    assert min(split.sizes) < 0.1 * f.shape[0]
+    # Without the rule the same cut halves the ellipsoid at its equator.
+    plain = ms_.segment(v, f, k1, k2, n_segments=2, forced_balance=None)
+    assert plain.hierarchy.splits[0].kind == "cut"
+    assert min(plain.hierarchy.splits[0].sizes) > 0.4 * f.shape[0]
+    # The automatic mode makes no such cut at all.
+    assert ms_.segment(v, f, k1, k2, n_segments=None).n_segments == 1
+
+
+def test_natural_cuts_are_not_forced(chain):
+    v, f, _ = chain
+    k1, k2 = principal_curvatures(v, f)
+    seg = ms_.segment(v, f, k1, k2, n_segments=3)
+    assert [s.kind for s in seg.hierarchy.splits] == ["cut", "cut"]
+
+
+def test_paper_preset_is_the_published_method():
+    from meshlab_spectral.presets import PRESETS
+
+    p = PRESETS["paper"]
+    published = dict(band=(0.25, 0.5), band_rule="both", band_weight=0.1, concavity=0.0,
+                     convexity=0.0, edge_length=False, volume="degree", balance=1.0,
+                     n_vectors=2, normalize_rows=True, multi_sweep=False, split_order="faces",
+                     forced_balance=None, curvature_smoothing=0, refine_rounds=0,
+                     min_fragment_fraction=0.0, coarsen=0, min_fraction=0.0, min_faces=1)
+    assert {k: p[k] for k in published} == published
