@@ -19,7 +19,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 from split import split_ids  # noqa: E402
 
-from meshlab_spectral.benchmark import run_benchmark  # noqa: E402
+from meshlab_spectral.benchmark import resolve_data, run_benchmark  # noqa: E402
 from meshlab_spectral.evaluation import METRICS  # noqa: E402
 from meshlab_spectral.presets import PRESETS  # noqa: E402
 
@@ -37,6 +37,9 @@ def variants(base):
         out.append(("- split by Cheeger ratio", "split_order = faces (paper)", {"split_order": "faces"}))
     if base["balance"] != 1.0:
         out.append(("- balance", "balance = 1 (plain Cheeger ratio)", {"balance": 1.0}))
+    if base["forced_balance"] is not None:
+        out.append(("- forced cuts", "forced_balance = null (every cut at balance)",
+                    {"forced_balance": None}))
     if base["refine_rounds"]:
         out.append(("- boundary refinement", "refine_rounds = 0", {"refine_rounds": 0}))
     if base["curvature_smoothing"]:
@@ -58,10 +61,13 @@ def main():
     a = p.parse_args()
     base = PRESETS[a.preset]
     tune, hold = split_ids()
+    # Unpack an archive once for all the variants, not once per run directory.
+    data_dir, table = resolve_data(a.data, os.path.join(a.out, ".data"))
     rows = []
     for name, what, opts in variants(base):
-        summary, failures = run_benchmark(a.data, os.path.join(a.out, "runs", name.strip("- ").replace(" ", "_")),
-                                          a.preset, jobs=a.jobs, options=opts, references=False)
+        summary, failures = run_benchmark(data_dir, os.path.join(a.out, "runs", name.strip("- ").replace(" ", "_")),
+                                          a.preset, jobs=a.jobs, options=opts, references=False,
+                                          table=table)
         ho = [summary["models"][i]["RI_error"] for i in hold if i in summary["models"]]
         rows.append({"variant": name, "switched_off": what, "options": opts, **summary["overall"],
                      "holdout_RI_error": sum(ho) / len(ho), "failures": len(failures),

@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/render_gallery.py --data DIR --segs benchmarks/results/default/segs \
-        --out benchmarks/results/gallery --per-category 1
+    python benchmarks/render_gallery.py --data DIR --segs benchmarks/results/default \
+        --out benchmarks/results/gallery --per-category 3
 
 ``--segs`` is a benchmark output folder holding {id}.seg (``meshlab-spectral benchmark --out``).
 """
@@ -29,7 +29,7 @@ def main():
     p.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "psb", "psb-dev.tar.xz"))
     p.add_argument("--segs", required=True)
     p.add_argument("--out", required=True)
-    p.add_argument("--per-category", type=int, default=1)
+    p.add_argument("--per-category", type=int, default=3)
     p.add_argument("--label", default="default")
     a = p.parse_args()
     data_dir, table = resolve_data(a.data, os.path.join(a.segs, ".data"))

@@ -108,8 +108,8 @@ PRESETS["default"] = dict(
     max_score=0.14,
     # Solve on ~3000 aggregates for every mesh above 5000 faces, then refine on
     # the full mesh: on the 190 development models this scores the same as the
-    # direct solve (1-RI 0.115 vs 0.116) at about half the time, and its cost
-    # no longer grows with the number of faces.
+    # direct solve within 0.001 (1-RI 0.102 vs 0.101, benchmarks/results/ablation)
+    # at about half the time, and its cost no longer grows with the number of faces.
     coarsen=3000,
     coarsen_above=5000,
 )

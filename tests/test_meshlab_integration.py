@@ -205,6 +205,25 @@ def test_pymeshlab_saved_script_runs_unchanged_and_compose_replays(sample_path, 
     assert np.array_equal(out[-1].segmentation.labels, ref.segmentation.labels)
 
 
+def test_mlx_segment_filter_round_trips_a_null_option(sample_path, tmp_path):
+    # forced_balance=None switches forced cuts off; it must reach segment() as None.
+    path = str(tmp_path / "s.mlx")
+    mlx.compose(path, mlx.segment_filter_xml(4, forced_balance=None))
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(sample_path)
+    out = mlx.run_script(mlx.load_script(path), ms)
+    assert out[-1].segmentation.params["forced_balance"] is None
+    ref = mls.apply(_loaded(sample_path), n_segments=4,
+                    forced_balance=None)
+    assert np.array_equal(out[-1].segmentation.labels, ref.segmentation.labels)
+
+
+def _loaded(path):
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(path)
+    return ms
+
+
 def test_empty_meshset_is_refused_not_crashed(tmp_path):
     p = tmp_path / "s.mlx"
     p.write_text('<FilterScript>\n <filter name="Remove Duplicate Vertices"/>\n</FilterScript>\n')
