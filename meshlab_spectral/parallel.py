@@ -129,9 +129,23 @@ def run_tasks(func, tasks, jobs=None, *, timeout=None, memory_limit_mb=None, on_
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(tasks) or 1))
     ctx = mp.get_context("spawn")
     # One BLAS/OpenMP thread per worker: the pool is the parallelism. Spawned
-    # children read these at start-up, before numpy loads.
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    # children read these at start-up, before numpy loads; replacement workers
+    # start during the run, so the variables stay set until it ends and are
+    # then removed again (the caller's environment is left as it was).
+    added = [var for var in _THREAD_VARS if var not in os.environ]
+    for var in added:
+        os.environ[var] = "1"
+    try:
+        return _run(ctx, func, tasks, jobs, timeout, memory_limit_mb, on_result)
+    finally:
+        for var in added:
+            os.environ.pop(var, None)
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _run(ctx, func, tasks, jobs, timeout, memory_limit_mb, on_result):
     pending = list(reversed(tasks))
     slots = [_Slot(ctx, memory_limit_mb) for _ in range(jobs)]
     results = []

@@ -83,3 +83,18 @@ def test_pool_survives_crashes_timeouts_and_errors():
     assert not res["die"].ok and "died" in res["die"].error
     assert not res["hang"].ok and "timed out" in res["hang"].error
     assert not res["raise"].ok and "bad mesh" in res["raise"].error
+
+
+def _threads(_):
+    return os.environ.get("OMP_NUM_THREADS")
+
+
+def test_pool_workers_get_one_thread_and_the_caller_environment_is_restored(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    res = run_tasks(_threads, [(i, (i,), {}) for i in range(2)], jobs=2)
+    assert [r.value for r in res] == ["1", "1"]
+    assert "OMP_NUM_THREADS" not in os.environ
+    # A value the caller set is passed through untouched.
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    assert run_tasks(_threads, [(0, (0,), {})], jobs=1)[0].value == "3"
+    assert os.environ["OMP_NUM_THREADS"] == "3"
