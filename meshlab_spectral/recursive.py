@@ -240,6 +240,7 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         y, _, _ = fiedler_vector(adjacency, n_vectors, solver=solver, seed=seed,
                                  initial=initial, normalize=normalize)
         columns = [y]
+
     def sweep_columns(p):
         best = None
         for y in columns:
