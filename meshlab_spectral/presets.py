@@ -9,6 +9,9 @@ change: other presets are added beside it.
 
 from __future__ import annotations
 
+import math
+import numbers
+
 from .errors import ParameterError
 
 __all__ = ["PRESETS", "DEFAULT_PRESET", "resolve_options", "OPTION_DOCS"]
@@ -117,8 +120,90 @@ PRESETS["default"] = dict(
 DEFAULT_PRESET = "default"
 
 
+def _number(lo=None, hi=None, lo_open=False, integer=False, optional=False, inf=False):
+    """A checker: a real (or integer) number within the given bounds.
+
+    ``optional`` also accepts None; ``inf`` also accepts +infinity.
+    """
+    def check(value):
+        if value is None and optional:
+            return None
+        what = "an integer" if integer else "a number"
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ValueError(f"must be {what}" + (" or null" if optional else ""))
+        x = float(value)
+        if math.isnan(x) or math.isinf(x) and not (inf and x > 0):
+            raise ValueError("must be finite")
+        if integer:
+            if not x.is_integer():
+                raise ValueError(f"must be {what}")
+            x = int(x)
+        if lo is not None and (x < lo or (lo_open and x == lo)):
+            raise ValueError(f"must be {'>' if lo_open else '>='} {lo}")
+        if hi is not None and x > hi:
+            raise ValueError(f"must be <= {hi}")
+        return x
+    return check
+
+
+def _choice(*values):
+    def check(value):
+        if value not in values:
+            raise ValueError("must be one of " + ", ".join(repr(v) for v in values))
+        return value
+    return check
+
+
+def _flag(value):
+    if not isinstance(value, bool):
+        raise ValueError("must be true or false")
+    return value
+
+
+def _band(value):
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError("must be a pair of numbers (lo, hi)") from None
+    if not 0.0 <= lo < hi <= 1.0:
+        raise ValueError("must satisfy 0 <= lo < hi <= 1")
+    return (lo, hi)
+
+
+#: How each option's value is checked (and normalised) before use.
+_CHECKS = {
+    "curvature_smoothing": _number(0, integer=True),
+    "flat_threshold": _number(0),
+    "band": _band,
+    "band_rule": _choice("both", "either", "mean", "none"),
+    "band_weight": _number(0, lo_open=True),
+    # Negative strengths weight edges up instead of down (measured in the tuning log).
+    "concavity": _number(),
+    "convexity": _number(),
+    "edge_length": _flag,
+    "volume": _choice("degree", "area"),
+    "balance": _number(0, 1, lo_open=True),
+    "n_vectors": _number(2, integer=True),
+    "normalize_rows": _flag,
+    "multi_sweep": _flag,
+    "split_order": _choice("faces", "area", "cheeger"),
+    "min_faces": _number(1, integer=True),
+    "min_fraction": _number(0, 0.5),
+    "forced_score": _number(0, lo_open=True, inf=True),
+    "forced_balance": _number(0, 1, lo_open=True, optional=True),
+    "max_score": _number(0, lo_open=True, inf=True),
+    "max_segments": _number(1, integer=True),
+    "solver": _choice("auto", "dense", "eigsh", "lobpcg"),
+    "warm_start": _flag,
+    "coarsen": _number(0, integer=True),
+    "coarsen_above": _number(0, integer=True),
+    "refine_rounds": _number(0, integer=True),
+    "min_fragment_fraction": _number(0, 1),
+}
+
+
 def resolve_options(preset, options):
-    """Preset values updated by explicit options, with unknown names rejected.
+    """Preset values updated by explicit options, with unknown names and bad values rejected.
 
     Parameters
     ----------
@@ -135,5 +220,9 @@ def resolve_options(preset, options):
     unknown = sorted(set(options) - set(params))
     if unknown:
         raise ParameterError(f"unknown option(s) {unknown}; valid options: {sorted(params)}")
-    params.update(options)
+    for name, value in options.items():
+        try:
+            params[name] = _CHECKS[name](value)
+        except ValueError as exc:
+            raise ParameterError(f"option {name}={value!r} {exc} ({OPTION_DOCS[name]})") from None
     return params

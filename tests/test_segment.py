@@ -191,3 +191,28 @@ def test_paper_preset_is_the_published_method():
                      forced_balance=None, curvature_smoothing=0, refine_rounds=0,
                      min_fragment_fraction=0.0, coarsen=0, min_fraction=0.0, min_faces=1)
     assert {k: p[k] for k in published} == published
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("balance", -1, "must be > 0"),
+    ("balance", "x", "must be a number"),
+    ("n_vectors", 2.5, "must be an integer"),
+    ("edge_length", 1, "must be true or false"),
+    ("band", (0.5, 0.2), "0 <= lo < hi <= 1"),
+    ("split_order", "largest", "must be one of"),
+    ("forced_balance", float("nan"), "must be finite"),
+])
+def test_bad_option_values_are_refused_by_name(chain, option, value, message):
+    v, f, _ = chain
+    k1, k2 = principal_curvatures(v, f)
+    with pytest.raises(ParameterError, match=f"option {option}=.*{message}"):
+        ms_.segment(v, f, k1, k2, n_segments=3, **{option: value})
+
+
+def test_option_values_are_normalised(chain):
+    v, f, _ = chain
+    k1, k2 = principal_curvatures(v, f)
+    seg = ms_.segment(v, f, k1, k2, n_segments=3, n_vectors=np.int64(3), band=[0.25, 0.5],
+                      forced_balance=None, max_score=float("inf"))
+    assert seg.params["n_vectors"] == 3 and isinstance(seg.params["n_vectors"], int)
+    assert seg.params["band"] == (0.25, 0.5) and seg.params["forced_balance"] is None
