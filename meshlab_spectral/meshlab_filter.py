@@ -386,8 +386,9 @@ def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
     color, quality : bool, what to write besides the custom attributes.
     split_layers : bool
         Also add each segment as a new layer (label ``"{mesh label}_seg{i}"``)
-        holding its faces, with vertex colours/normals, face colour and
-        quality; textures are not carried to these layers.
+        holding its faces with everything MeshLab keeps per vertex, wedge and
+        face (textures and texture coordinates, colours, normals, the face
+        quality and colour just written); custom attributes stay on the source.
 
     Returns
     -------
@@ -418,30 +419,36 @@ def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
         ms.compute_color_by_function_per_face(r=r, g=g, b=b, a="255")
     layer_ids = []
     if split_layers:
-        layer_ids = _add_segment_layers(ms, m, seg.labels, colors)
-        ms.set_current_mesh(mesh_id)
+        layer_ids = _add_segment_layers(ms, seg.labels)
     return ApplyResult(seg, names, mesh_id, layer_ids)
 
 
-def _add_segment_layers(ms, m, labels, colors):
-    pm = _pymeshlab()
-    v = m.vertex_matrix()
-    f = m.face_matrix()
-    vcol = m.vertex_color_matrix() if m.has_vertex_color() else None
-    vnorm = m.vertex_normal_matrix()
-    label = m.label() or "mesh"
+def _add_segment_layers(ms, labels):
+    """Add one layer per segment of the current mesh; return their ids.
+
+    The layers are cut by MeshLab's own "Move selection to another layer"
+    from a temporary copy, so everything per vertex and per wedge comes
+    along (textures and texture coordinates, colours, normals, face quality
+    and colour), and the source mesh, its selection included, is untouched.
+    """
+    src = ms.current_mesh_id()
+    label = ms.current_mesh().label() or "mesh"
+    ms.generate_copy_of_current_mesh()
+    tmp = ms.current_mesh_id()
+    # A copy carries no custom attributes: the selection needs the labels again.
+    ms.current_mesh().add_face_custom_scalar_attribute(labels.astype(np.float64), "segment")
     ids = []
-    for i in range(int(labels.max()) + 1):
-        sel = np.flatnonzero(labels == i)
-        used, inv = np.unique(f[sel], return_inverse=True)
-        kw = dict(vertex_matrix=v[used], face_matrix=inv.reshape(-1, 3).astype(np.int32),
-                  v_normals_matrix=vnorm[used],
-                  f_scalar_array=np.full(sel.size, float(i)),
-                  f_color_matrix=np.tile(np.append(colors[i] / 255.0, 1.0), (sel.size, 1)))
-        if vcol is not None:
-            kw["v_color_matrix"] = vcol[used]
-        ms.add_mesh(pm.Mesh(**kw), f"{label}_seg{i}")
-        ids.append(ms.current_mesh_id())
+    try:
+        for i in range(int(labels.max()) + 1):
+            ms.set_current_mesh(tmp)
+            ms.compute_selection_by_condition_per_face(condselect=f"segment == {i}")
+            ms.generate_from_selected_faces(deleteoriginal=False)
+            ms.set_mesh_name(newname=f"{label}_seg{i}")
+            ids.append(ms.current_mesh_id())
+    finally:
+        ms.set_current_mesh(tmp)
+        ms.delete_current_mesh()
+        ms.set_current_mesh(src)
     return ids
 
 

@@ -115,6 +115,30 @@ def test_texture_coordinates_and_vertex_colours_survive(tmp_path):
     assert m.texture_number() == 1
 
 
+def test_segment_layers_carry_textures_and_leave_the_source_alone(tmp_path):
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(textured_obj(tmp_path))
+    ms.compute_selection_by_condition_per_face(condselect="fi < 10")
+    src = ms.current_mesh()
+    fsel, vsel = src.face_selection_array().copy(), src.vertex_selection_array().copy()
+    res = mls.apply(ms, n_segments=3, split_layers=True, forced_balance=None)
+    assert ms.mesh_number() == 4 and ms.current_mesh_id() == res.mesh_id
+    src = ms.current_mesh()
+    assert np.array_equal(src.face_selection_array(), fsel)
+    assert np.array_equal(src.vertex_selection_array(), vsel)
+    counts = np.bincount(res.segmentation.labels)
+    for i, layer in enumerate(res.layer_ids):
+        part = ms.mesh(layer)
+        assert part.label() == "box.obj_seg%d" % i
+        assert part.face_number() == counts[i]
+        assert part.texture_number() == 1 and part.has_wedge_tex_coord() and part.has_vertex_color()
+        assert set(part.face_scalar_array()) == {float(i)}
+        # the part's wedge texture coordinates are the source's for the same faces
+        idx = np.flatnonzero(res.segmentation.labels == i)
+        want = src.wedge_tex_coord_matrix().reshape(-1, 3, 2)[idx]
+        assert np.allclose(part.wedge_tex_coord_matrix().reshape(-1, 3, 2), want)
+
+
 @pytest.mark.parametrize("script", sorted(glob.glob(os.path.join(ROOT, "filter_scripts", "*.mlx"))))
 def test_every_bundled_filter_script_runs(script, sample_path, tmp_path):
     out = tmp_path / "out.ply"
