@@ -100,9 +100,7 @@ def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-
     name = choose_solver(n) if solver == "auto" else solver
     rng = np.random.default_rng(seed)
     if name == "dense" or k >= n - 1:
-        nmat = np.eye(n) - normalized.toarray()
-        vals, vecs = np.linalg.eigh(nmat)
-        vals, vecs = vals[:k], vecs[:, :k]
+        vals, vecs = _dense(normalized, k)
     elif name == "eigsh":
         lap = (sp.identity(n, format="csc") - normalized).tocsc()
         v0 = rng.standard_normal(n)
@@ -121,9 +119,8 @@ def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-
                                     tol=tol, maxiter=max(300, 10 * k))
         except spla.ArpackNoConvergence as exc:
             if exc.eigenvalues.size < k:
-                vals, vecs = np.linalg.eigh(np.eye(n) - normalized.toarray()) if n <= 4000 \
+                vals, vecs = _dense(normalized, k) if n <= 4000 \
                     else _lobpcg(a, deg, normalized, k, rng, tol, initial)
-                vals, vecs = vals[:k], vecs[:, :k]
             else:
                 vals, vecs = exc.eigenvalues, exc.eigenvectors
     elif name == "lobpcg":
@@ -136,6 +133,12 @@ def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-
     # D-normalise: u' D u = 1.
     u /= np.sqrt((u * u * deg[:, None]).sum(axis=0))
     return np.clip(vals, 0.0, 2.0), _fix_signs(u)
+
+
+def _dense(normalized, k):
+    """The k smallest eigenpairs of ``I - normalized`` by LAPACK."""
+    vals, vecs = np.linalg.eigh(np.eye(normalized.shape[0]) - normalized.toarray())
+    return vals[:k], vecs[:, :k]
 
 
 def _lobpcg(a, deg, normalized, k, rng, tol, initial):
