@@ -191,13 +191,10 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
                         concavity=params["concavity"], convexity=params["convexity"],
                         edge_length=params["edge_length"])
     a = dg.similarity_matrix(adj, w, n_faces)
-    if params["volume"] == "degree":
-        volume = None
-    elif params["volume"] == "area":
+    volume = None  # "degree": the weighted degree
+    if params["volume"] == "area":
         # Scaled so that volumes are comparable with unit-weight degrees (3 per face).
         volume = 3.0 * areas / areas.mean()
-    else:
-        raise ParameterError(f"volume must be 'degree' or 'area', got {params['volume']!r}")
     watch.lap("graph")
 
     min_faces = max(int(params["min_faces"]),
@@ -216,8 +213,7 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
         max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
         normalize=bool(params["normalize_rows"]), warm_start=bool(params["warm_start"]),
         progress=progress, node_faces=node_faces, balance=float(params["balance"]),
-        forced_score=float(params["forced_score"]),
-        forced_balance=None if params["forced_balance"] is None else float(params["forced_balance"]))
+        forced_score=params["forced_score"], forced_balance=params["forced_balance"])
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
@@ -228,9 +224,9 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
     labels = post(hier.labels())
     watch.lap("refine")
     # The eigensolves are part of "cuts"; report them as their own stage.
-    for key, into in (("eigen", watch.wall), ("eigen_cpu", watch.cpu)):
-        into["eigen"] = hier.solve_seconds[0 if key == "eigen" else 1]
-        into["cuts"] = max(into["cuts"] - into["eigen"], 0.0)
+    for into, spent in ((watch.wall, hier.solve_seconds[0]), (watch.cpu, hier.solve_seconds[1])):
+        into["eigen"] = spent
+        into["cuts"] = max(into["cuts"] - spent, 0.0)
     return Segmentation(labels=labels, shape_index=si, curvedness=curv, flat=flat,
                         hierarchy=hier, preset=preset, params=params, timings=watch.wall,
                         cpu_timings=watch.cpu, postprocess=post)
