@@ -216,3 +216,24 @@ def test_option_values_are_normalised(chain):
                       forced_balance=None, max_score=float("inf"))
     assert seg.params["n_vectors"] == 3 and isinstance(seg.params["n_vectors"], int)
     assert seg.params["band"] == (0.25, 0.5) and seg.params["forced_balance"] is None
+
+
+def test_every_option_has_a_doc_a_check_and_a_value_in_every_preset():
+    from meshlab_spectral import presets
+
+    for name, params in presets.PRESETS.items():
+        assert set(params) == set(presets.OPTION_DOCS) == set(presets._CHECKS), name
+        # preset values pass their own checks unchanged
+        assert {k: presets._CHECKS[k](v) for k, v in params.items()} == params, name
+
+
+def test_numerical_core_does_not_import_pymeshlab():
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import meshlab_spectral.segmentation, meshlab_spectral.evaluation\n"
+            "import meshlab_spectral.coarsen, meshlab_spectral.refine, meshlab_spectral.presets\n"
+            "print('pymeshlab' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
