@@ -98,3 +98,30 @@ def test_pool_workers_get_one_thread_and_the_caller_environment_is_restored(monk
     monkeypatch.setenv("OMP_NUM_THREADS", "3")
     assert run_tasks(_threads, [(0, (0,), {})], jobs=1)[0].value == "3"
     assert os.environ["OMP_NUM_THREADS"] == "3"
+
+
+def test_run_choice_script_medoid_and_oracle(tmp_path):
+    """benchmarks/run_choice.py: the medoid is the run closest to the others, the oracle the best."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from meshlab_spectral.fileio import write_seg
+
+    # Three runs of one model: A and B agree, C is the odd one out but scores best.
+    runs = {"A": ([0, 0, 1, 1], 0.30), "B": ([0, 0, 1, 0], 0.20), "C": ([0, 1, 0, 1], 0.10)}
+    dirs = []
+    for name, (labels, score) in runs.items():
+        d = tmp_path / name
+        d.mkdir()
+        write_seg(labels, d / "7.seg")
+        (d / "results.json").write_text(json.dumps(
+            {"models": {"7": {"RI_error": score, "category": "Cup"}}}))
+        dirs.append(str(d))
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "run_choice.py"
+    out = subprocess.run([sys.executable, str(script)] + dirs, capture_output=True, text=True,
+                         check=True).stdout
+    row = next(line for line in out.splitlines() if line.startswith("Cup")).split()
+    # first = A (0.30); medoid = B (its labels are nearest to both others); oracle = C (0.10).
+    assert [float(x) for x in row[1:]] == [0.30, 0.20, 0.10]
