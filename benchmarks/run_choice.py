@@ -22,6 +22,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from meshlab_spectral.errors import MeshError
 from meshlab_spectral.evaluation import rand_index_error
 from meshlab_spectral.fileio import read_seg
 
@@ -32,12 +33,25 @@ def main():
     a = p.parse_args()
     if len(a.runs) < 2:
         p.error("give at least two run directories")
-    results = [json.load(open(os.path.join(d, "results.json")))["models"] for d in a.runs]
+    results = []
+    for d in a.runs:
+        path = os.path.join(d, "results.json")
+        try:
+            with open(path) as fh:
+                results.append(json.load(fh)["models"])
+        except (OSError, ValueError, KeyError) as exc:
+            p.error(f"{path}: not a benchmark results file ({exc})")
     ids = sorted(set.intersection(*(set(r) for r in results)), key=int)
+    if not ids:
+        p.error("the runs have no model in common")
     rows = defaultdict(list)
     for mid in ids:
         scores = np.array([r[mid]["RI_error"] for r in results])
-        labels = [read_seg(os.path.join(d, f"{mid}.seg")) for d in a.runs]
+        n_faces = results[0][mid].get("n_faces")
+        try:
+            labels = [read_seg(os.path.join(d, f"{mid}.seg"), n_faces) for d in a.runs]
+        except MeshError as exc:
+            p.error(str(exc))
         apart = np.zeros((len(labels), len(labels)))
         for i in range(len(labels)):
             for j in range(i + 1, len(labels)):

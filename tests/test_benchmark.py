@@ -125,3 +125,21 @@ def test_run_choice_script_medoid_and_oracle(tmp_path):
     row = next(line for line in out.splitlines() if line.startswith("Cup")).split()
     # first = A (0.30); medoid = B (its labels are nearest to both others); oracle = C (0.10).
     assert [float(x) for x in row[1:]] == [0.30, 0.20, 0.10]
+
+
+def test_run_choice_script_names_a_missing_file(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    for name in ("A", "B"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps(
+            {"models": {"7": {"RI_error": 0.1, "category": "Cup", "n_faces": 4}}}))
+    (tmp_path / "A" / "7.seg").write_text("0\n0\n1\n1\n")  # B has no 7.seg
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "run_choice.py"
+    run = subprocess.run([sys.executable, str(script), str(tmp_path / "A"), str(tmp_path / "B")],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert str(tmp_path / "B" / "7.seg") in run.stderr and "Traceback" not in run.stderr
