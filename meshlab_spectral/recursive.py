@@ -394,10 +394,10 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
             break
         if chosen is None and n_segments is not None:
             # No cut respects min_faces: rather than fail short of the requested
-            # count, take the cheapest rejected cut (only reached in that case).
-            spare = [leaf for leaf in order if cands.get(leaf) is not None
-                     and cands[leaf].fallback is not None and cands[leaf].fallback.any()
-                     and not cands[leaf].fallback.all()]
+            # count, take the cheapest rejected cut (only reached in that case;
+            # the loop above has made every leaf's candidate, and a fallback is a
+            # sweep's mask, so both of its sides are non-empty).
+            spare = [leaf for leaf in order if cands[leaf].fallback is not None]
             if spare:
                 chosen = min(spare, key=lambda leaf: (cands[leaf].ratio, leaf))
                 cands[chosen].mask = cands[chosen].fallback
