@@ -318,12 +318,11 @@ def cmd_render(args):
 
 def cmd_batch(args):
     from .batch import run_batch
+    from .presets import resolve_options
 
     params = {"n_segments": args.segments, "preset": args.preset,
               "curvature_method": args.curvature, "repair": args.repair, "seed": args.seed,
               "options": dict(args.option)}
-    from .presets import resolve_options
-
     resolve_options(args.preset, params["options"])  # reject bad options before starting
     client = None
     if args.dask:

@@ -16,10 +16,10 @@ import scipy.sparse as sp
 
 from . import dual_graph as dg
 from . import shape_index as shp
+from .coarsen import coarsen_graph
 from .errors import ParameterError
 from .mesh_checks import check_mesh
 from .presets import DEFAULT_PRESET, resolve_options
-from .coarsen import coarsen_graph
 from .recursive import Hierarchy, recursive_bisection
 from .refine import merge_fragments, refine_boundaries
 
