@@ -19,9 +19,9 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 from split import split_ids  # noqa: E402
 
-from meshlab_spectral.benchmark import resolve_data, run_benchmark  # noqa: E402
+from meshlab_spectral.evaluation.benchmark import resolve_data, run_benchmark  # noqa: E402
 from meshlab_spectral.evaluation import METRICS  # noqa: E402
-from meshlab_spectral.presets import PRESETS  # noqa: E402
+from meshlab_spectral.core.presets import PRESETS  # noqa: E402
 
 
 def variants(base):

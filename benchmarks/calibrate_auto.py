@@ -22,12 +22,12 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 from split import split_ids  # noqa: E402
 
-from meshlab_spectral.benchmark import read_table, resolve_data  # noqa: E402
-from meshlab_spectral.parallel import run_tasks  # noqa: E402
+from meshlab_spectral.evaluation.benchmark import read_table, resolve_data  # noqa: E402
+from meshlab_spectral.runs.pool import run_tasks  # noqa: E402
 
 
 def scores(path, k, preset):
-    from meshlab_spectral.meshlab_filter import segment_meshset
+    from meshlab_spectral.meshlab.filter import segment_meshset
 
     seg = segment_meshset(path, min(2 * k, 40), preset)
     return [s.score for s in seg.hierarchy.splits]

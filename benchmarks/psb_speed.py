@@ -17,7 +17,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from meshlab_spectral.benchmark import run_benchmark  # noqa: E402
+from meshlab_spectral.evaluation.benchmark import run_benchmark  # noqa: E402
 
 
 def main():

@@ -18,10 +18,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from meshlab_spectral.benchmark import resolve_data  # noqa: E402
-from meshlab_spectral.fileio import read_seg  # noqa: E402
-from meshlab_spectral.meshlab_filter import load_meshset, palette  # noqa: E402
-from meshlab_spectral.render import render_views  # noqa: E402
+from meshlab_spectral.evaluation.benchmark import resolve_data  # noqa: E402
+from meshlab_spectral.meshlab.fileio import read_seg  # noqa: E402
+from meshlab_spectral.meshlab.filter import load_meshset, palette  # noqa: E402
+from meshlab_spectral.views.render import render_views  # noqa: E402
 
 
 def main():

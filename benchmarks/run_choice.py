@@ -24,7 +24,7 @@ import numpy as np
 
 from meshlab_spectral.errors import MeshError
 from meshlab_spectral.evaluation import rand_index_error
-from meshlab_spectral.fileio import read_seg
+from meshlab_spectral.meshlab.fileio import read_seg
 
 
 def main():

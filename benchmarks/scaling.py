@@ -56,7 +56,7 @@ def make_psb_meshes(psb, model, sizes, folder):
 def make_tori(sizes, folder):
     import pymeshlab
 
-    from meshlab_spectral.synthetic import torus
+    from meshlab_spectral.core.synthetic import torus
 
     out = {}
     for size in sizes:
@@ -76,7 +76,7 @@ import json, resource, sys, time
 t_all = time.perf_counter(); c_all = time.process_time()
 import numpy as np
 sys.path.insert(0, sys.argv[4])
-from meshlab_spectral.meshlab_filter import apply, load_meshset, save_meshset
+from meshlab_spectral.meshlab.filter import apply, load_meshset, save_meshset
 path, k, preset = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 t = time.perf_counter(); c = time.process_time()
 ms = load_meshset(path)

@@ -16,7 +16,7 @@ import sys
 sys.path.insert(0, os.path.dirname(__file__))
 from split import split_ids  # noqa: E402
 
-from meshlab_spectral.benchmark import run_benchmark  # noqa: E402
+from meshlab_spectral.evaluation.benchmark import run_benchmark  # noqa: E402
 from meshlab_spectral.cli import _option_arg  # noqa: E402
 
 

@@ -2,39 +2,104 @@
 
 The numerical core (numpy/scipy, no pymeshlab) takes arrays::
 
+    k1, k2 = meshlab_spectral.principal_curvatures(vertices, faces)
     seg = meshlab_spectral.segment(vertices, faces, k1, k2, n_segments=6)
 
 The pymeshlab layer works on a MeshSet and writes the result back::
 
     meshlab_spectral.apply(ms, n_segments=6)   # face quality, colour, attributes
+
+Layout (one folder per room, in the order data flows): ``core`` (numerical
+core), ``meshlab`` (pymeshlab host layer, MLX scripts, file formats),
+``runs`` (batch, process pool), ``views`` (pictures), ``evaluation``
+(metrics, benchmark runner), ``cli``. Public names are imported lazily, so
+``import meshlab_spectral`` is cheap and never imports pymeshlab.
 """
 
-from .errors import MeshError, ParameterError, ScriptError
-from .presets import DEFAULT_PRESET, PRESETS
-from .recursive import Hierarchy
-from .segmentation import Segmentation, segment
+import importlib
+import importlib.abc
+import importlib.util
+import sys
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "segment",
-    "segment_meshset",
-    "apply",
-    "Segmentation",
-    "Hierarchy",
-    "PRESETS",
-    "DEFAULT_PRESET",
-    "MeshError",
-    "ParameterError",
-    "ScriptError",
-    "__version__",
-]
+#: Public name -> module that defines it (imported on first use).
+_PUBLIC = {
+    "segment": "core.segmentation",
+    "Segmentation": "core.segmentation",
+    "Hierarchy": "core.recursive",
+    "PRESETS": "core.presets",
+    "DEFAULT_PRESET": "core.presets",
+    "segment_meshset": "meshlab.filter",
+    "apply": "meshlab.filter",
+    "load_meshset": "meshlab.io",
+    "save_meshset": "meshlab.io",
+    "principal_curvatures": "meshlab.curvature",
+    "MeshError": "errors",
+    "ParameterError": "errors",
+    "ScriptError": "errors",
+}
+
+#: Module paths of the flat layout before 0.2 -> where the module lives now.
+#: ``import meshlab_spectral.mlx`` and ``from meshlab_spectral.fileio import ...``
+#: keep working: the old name is an alias of the same module object.
+MOVED_MODULES = {
+    "shape_index": "core.shape_index",
+    "dual_graph": "core.dual_graph",
+    "spectral": "core.spectral",
+    "cheeger": "core.cheeger",
+    "recursive": "core.recursive",
+    "coarsen": "core.coarsen",
+    "refine": "core.refine",
+    "presets": "core.presets",
+    "segmentation": "core.segmentation",
+    "mesh_checks": "core.mesh_checks",
+    "synthetic": "core.synthetic",
+    "meshlab_filter": "meshlab.filter",
+    "mlx": "meshlab.mlx",
+    "fileio": "meshlab.fileio",
+    "batch": "runs.batch",
+    "parallel": "runs.pool",
+    "render": "views.render",
+    "benchmark": "evaluation.benchmark",
+}
+
+__all__ = sorted(_PUBLIC) + ["__version__"]
+
+
+class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Resolves an old flat module path to the module at its new place."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix, _, short = fullname.partition(".")
+        if prefix == __name__ and short in MOVED_MODULES:
+            return importlib.util.spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        module = importlib.import_module(f"{__name__}.{MOVED_MODULES[spec.name.split('.', 1)[1]]}")
+        spec.loader_state = module.__spec__
+        return module
+
+    def exec_module(self, module):
+        # Already executed under its real name; importlib replaced its spec with
+        # the alias's, so put the real one back (reload and pickling use it).
+        module.__spec__ = module.__spec__.loader_state
+
+
+if not any(isinstance(f, _MovedModuleFinder) for f in sys.meta_path):
+    sys.meta_path.append(_MovedModuleFinder())
 
 
 def __getattr__(name):
-    # The pymeshlab layer is imported lazily: the core must work without it.
-    if name in ("segment_meshset", "apply", "load_meshset", "principal_curvatures"):
-        from . import meshlab_filter
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(f"{__name__}.{_PUBLIC[name]}"), name)
+        globals()[name] = value
+        return value
+    if name in MOVED_MODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-        return getattr(meshlab_filter, name)
-    raise AttributeError(f"module 'meshlab_spectral' has no attribute {name!r}")
+
+def __dir__():
+    return sorted(__all__ + ["cli", "core", "errors", "evaluation", "meshlab", "runs", "views"])

@@ -20,7 +20,7 @@ import sys
 import time
 
 from .errors import MeshError, ParameterError, ScriptError
-from .presets import DEFAULT_PRESET, OPTION_DOCS, PRESETS
+from .core.presets import DEFAULT_PRESET, OPTION_DOCS, PRESETS
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_MESH, EXIT_SCRIPT, EXIT_EXISTS = 0, 1, 2, 3, 4, 5
 
@@ -93,7 +93,7 @@ def _option_arg(text):
 
 def add_segment_options(p):
     """Segmentation options shared by segment, run, batch and benchmark."""
-    from .meshlab_filter import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD
+    from .meshlab.filter import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD
 
     g = p.add_argument_group("segmentation")
     g.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS),
@@ -233,8 +233,8 @@ def segmentation_summary(seg, path=None):
 
 
 def cmd_segment(args):
-    from . import fileio
-    from .meshlab_filter import apply, load_meshset, save_meshset
+    from .meshlab import fileio
+    from .meshlab.filter import apply, load_meshset, save_meshset
 
     _check_outputs([args.output, args.seg, args.json], args.overwrite)
     ms = load_meshset(args.input)
@@ -259,8 +259,8 @@ def cmd_segment(args):
 
 
 def cmd_info(args):
-    from .mesh_checks import mesh_report
-    from .meshlab_filter import load_meshset
+    from .core.mesh_checks import mesh_report
+    from .meshlab.filter import load_meshset
 
     ms = load_meshset(args.input)
     m = ms.current_mesh()
@@ -275,8 +275,8 @@ def cmd_info(args):
 
 
 def cmd_run(args):
-    from .meshlab_filter import load_meshset, save_meshset
-    from .mlx import load_script, run_script
+    from .meshlab.filter import load_meshset, save_meshset
+    from .meshlab.mlx import load_script, run_script
 
     base = os.path.dirname(os.path.abspath(args.output))
     script = load_script(args.script, base_dir=base)  # validate before touching anything
@@ -292,8 +292,8 @@ def cmd_run(args):
 
 
 def cmd_render(args):
-    from .meshlab_filter import load_meshset, palette, segment_meshset
-    from .render import render_views
+    from .meshlab.filter import load_meshset, palette, segment_meshset
+    from .views.render import render_views
 
     _check_outputs([args.output], args.overwrite)
     ms = load_meshset(args.input)
@@ -317,7 +317,7 @@ def cmd_render(args):
 
 
 def cmd_batch(args):
-    from .batch import run_batch
+    from .runs.batch import run_batch
     from .presets import resolve_options
 
     params = {"n_segments": args.segments, "preset": args.preset,
@@ -348,7 +348,7 @@ def cmd_batch(args):
 
 
 def cmd_benchmark(args):
-    from .benchmark import run_benchmark
+    from .evaluation.benchmark import run_benchmark
 
     opts = {**dict(args.option), "curvature_method": args.curvature, "repair": args.repair}
     prog = Progress("benchmark", delay=0.0)

@@ -3,7 +3,7 @@ import os
 import numpy as np
 import pytest
 
-from meshlab_spectral import synthetic
+from meshlab_spectral.core import synthetic
 
 DATA = os.path.join(os.path.dirname(__file__), "..", "meshlab_spectral", "data")
 

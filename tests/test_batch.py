@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from meshlab_spectral.batch import load_manifest, run_batch
+from meshlab_spectral.runs.batch import load_manifest, run_batch
 from meshlab_spectral.cli import main
 
 PARAMS = {"n_segments": 4}  # the CLI defaults for everything else
@@ -83,7 +83,7 @@ def test_resume_after_the_batch_is_killed(tmp_path, sample_path):
 
 def _slow_then_segment(path, outputs, params):
     time.sleep(1.0)
-    from meshlab_spectral.batch import segment_file
+    from meshlab_spectral.runs.batch import segment_file
     return segment_file(path, outputs, params)
 
 

@@ -5,9 +5,10 @@ import numpy as np
 import pymeshlab
 import pytest
 
-from meshlab_spectral import benchmark, synthetic
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.evaluation import benchmark
 from meshlab_spectral.cli import main
-from meshlab_spectral.parallel import run_tasks
+from meshlab_spectral.runs.pool import run_tasks
 
 from conftest import face_centers
 
@@ -107,7 +108,7 @@ def test_run_choice_script_medoid_and_oracle(tmp_path):
     import sys
     from pathlib import Path
 
-    from meshlab_spectral.fileio import write_seg
+    from meshlab_spectral.meshlab.fileio import write_seg
 
     # Three runs of one model: A and B agree, C is the odd one out but scores best.
     runs = {"A": ([0, 0, 1, 1], 0.30), "B": ([0, 0, 1, 0], 0.20), "C": ([0, 1, 0, 1], 0.10)}

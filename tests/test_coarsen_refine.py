@@ -4,13 +4,13 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 import meshlab_spectral as mls
-from meshlab_spectral import dual_graph as dg
-from meshlab_spectral import synthetic
-from meshlab_spectral.cheeger import cheeger_ratio
-from meshlab_spectral.coarsen import coarsen_graph, row_argmax
+from meshlab_spectral.core import dual_graph as dg
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.core.cheeger import cheeger_ratio
+from meshlab_spectral.core.coarsen import coarsen_graph, row_argmax
 from meshlab_spectral.evaluation import rand_index_error
-from meshlab_spectral.meshlab_filter import principal_curvatures
-from meshlab_spectral.refine import merge_fragments, refine_boundaries
+from meshlab_spectral.meshlab.curvature import principal_curvatures
+from meshlab_spectral.core.refine import merge_fragments, refine_boundaries
 
 
 def sphere_graph():

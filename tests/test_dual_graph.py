@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from meshlab_spectral import dual_graph as dg
-from meshlab_spectral import synthetic
+from meshlab_spectral.core import dual_graph as dg
+from meshlab_spectral.core import synthetic
 
 
 def brute_adjacency(faces):

@@ -3,8 +3,8 @@ import itertools
 import numpy as np
 import pytest
 
-from meshlab_spectral import evaluation as ev
-from meshlab_spectral import synthetic
+from meshlab_spectral.evaluation import metrics as ev
+from meshlab_spectral.core import synthetic
 
 
 def brute_ri_error(a, b):

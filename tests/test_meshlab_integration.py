@@ -6,9 +6,11 @@ import pymeshlab
 import pytest
 
 import meshlab_spectral as mls
-from meshlab_spectral import ScriptError, mlx
+from meshlab_spectral import ScriptError
+from meshlab_spectral.meshlab import mlx
 from meshlab_spectral.cli import main
-from meshlab_spectral.meshlab_filter import palette
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.meshlab.filter import palette
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -64,7 +66,7 @@ def test_chain_select_by_quality_delete_save_reload(ms, tmp_path):
     ms.compute_selection_by_condition_per_face(condselect="fq == 2")
     ms.meshing_remove_selected_faces()
     out = str(tmp_path / "cut.ply")
-    mls.meshlab_filter.save_meshset(ms, out)
+    mls.save_meshset(ms, out)
     back = pymeshlab.MeshSet()
     back.load_new_mesh(out)
     mb = back.current_mesh()
@@ -85,7 +87,7 @@ def test_split_layers_adds_one_layer_per_segment(ms):
 def textured_obj(folder):
     """A textured, vertex-coloured box as OBJ + MTL + PNG."""
     import matplotlib.pyplot as plt
-    v, f = mls.synthetic.uv_sphere(1.0, 12, 16)
+    v, f = synthetic.uv_sphere(1.0, 12, 16)
     plt.imsave(str(folder / "tex.png"), np.random.default_rng(0).random((8, 8, 3)))
     (folder / "box.mtl").write_text("newmtl m0\nmap_Kd tex.png\n")
     lines = ["mtllib box.mtl"]
@@ -284,7 +286,7 @@ def test_cli_render(sample_path, tmp_path):
 
 
 def test_outputs_get_normal_permissions(tmp_path):
-    from meshlab_spectral.fileio import write_seg
+    from meshlab_spectral.meshlab.fileio import write_seg
     out = tmp_path / "a.seg"
     write_seg([0, 1, 1], str(out))
     umask = os.umask(0)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from meshlab_spectral import shape_index as shp
-from meshlab_spectral import synthetic
-from meshlab_spectral.meshlab_filter import principal_curvatures
+from meshlab_spectral.core import shape_index as shp
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.meshlab.curvature import principal_curvatures
 
 
 def test_sort_principal_curvatures_orders_elementwise():

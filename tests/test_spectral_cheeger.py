@@ -5,10 +5,10 @@ import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
-from meshlab_spectral import dual_graph as dg
-from meshlab_spectral import synthetic
-from meshlab_spectral.cheeger import cheeger_ratio, cheeger_sweep
-from meshlab_spectral.spectral import fiedler_vector, normalize_rows, spectral_embedding
+from meshlab_spectral.core import dual_graph as dg
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.core.cheeger import cheeger_ratio, cheeger_sweep
+from meshlab_spectral.core.spectral import fiedler_vector, normalize_rows, spectral_embedding
 
 
 def random_graph(n, p, seed):

@@ -27,7 +27,7 @@ import os
 import time
 from dataclasses import dataclass
 
-from . import fileio
+from ..meshlab import fileio
 
 __all__ = ["MESH_EXTENSIONS", "find_inputs", "task_key", "segment_file", "run_batch",
            "BatchSummary", "load_manifest"]
@@ -64,7 +64,7 @@ def _file_digest(path):
 
 def task_key(path, params):
     """SHA-256 of the file's content and the JSON of the parameters."""
-    from . import __version__
+    from .. import __version__
 
     blob = json.dumps({"params": params, "version": __version__}, sort_keys=True, default=str)
     return hashlib.sha256((_file_digest(path) + blob).encode()).hexdigest()
@@ -93,7 +93,7 @@ def segment_file(path, outputs, params):
     -------
     dict: n_faces, n_segments, seconds.
     """
-    from .meshlab_filter import apply, load_meshset, save_meshset
+    from ..meshlab.filter import apply, load_meshset, save_meshset
 
     t = time.perf_counter()
     ms = load_meshset(path)
@@ -112,8 +112,8 @@ def segment_file(path, outputs, params):
 
 def normalize_params(params):
     """Parameters with every default filled in, so equal settings hash equally."""
-    from .meshlab_filter import DEFAULT_CURVATURE_METHOD
-    from .presets import DEFAULT_PRESET
+    from ..meshlab.filter import DEFAULT_CURVATURE_METHOD
+    from ..core.presets import DEFAULT_PRESET
 
     p = {"n_segments": None, "preset": DEFAULT_PRESET,
          "curvature_method": DEFAULT_CURVATURE_METHOD, "repair": False, "seed": 0, "options": {}}
@@ -226,7 +226,7 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
     if dask_client is not None:
         _run_dask(dask_client, todo, params, record)
     elif todo:
-        from .parallel import run_tasks
+        from .pool import run_tasks
 
         by_key = {rel: rel for rel, *_ in todo}
         tasks = [(rel, (path, outs, params), {}) for rel, path, outs, _ in todo]

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from . import dual_graph as dg
 from . import shape_index as shp
 from .coarsen import coarsen_graph
-from .errors import ParameterError
+from ..errors import ParameterError
 from .mesh_checks import check_mesh
 from .presets import DEFAULT_PRESET, resolve_options
 from .recursive import Hierarchy, recursive_bisection

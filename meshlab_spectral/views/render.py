@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import fileio
+from ..meshlab import fileio
 
 __all__ = ["render_views", "DEFAULT_VIEWS"]
 

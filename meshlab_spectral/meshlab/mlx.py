@@ -9,7 +9,7 @@ every value's type (and that input files exist), reporting the line and the
 valid names. Only then does :func:`run_script` execute it: native filters
 one at a time through pymeshlab's own script machinery (MeshLab's XML
 parameter syntax, untouched), package filters through
-:func:`meshlab_spectral.meshlab_filter.apply`.
+:func:`meshlab_spectral.meshlab.filter.apply`.
 
 Package filters (``<filter name="...">`` with ``<Param>`` entries in
 MeshLab's syntax, ``type`` optional):
@@ -42,8 +42,8 @@ import xml.parsers.expat
 from dataclasses import dataclass, field
 from xml.sax.saxutils import quoteattr
 
-from .errors import ParameterError, ScriptError
-from .presets import OPTION_DOCS
+from ..errors import ParameterError, ScriptError
+from ..core.presets import OPTION_DOCS
 
 __all__ = ["Step", "FilterScript", "load_script", "parse_script", "run_script", "compose",
            "segment_filter_xml", "SEGMENT_FILTER", "PACKAGE_FILTERS"]
@@ -366,7 +366,7 @@ def run_script(script, ms, base_dir=None, progress=None):
     ScriptError naming the line of a filter that failed while running.
     """
     from . import fileio
-    from .meshlab_filter import apply, save_meshset
+    from .filter import apply, save_meshset
 
     if not isinstance(script, FilterScript):
         script = load_script(script, base_dir)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dual_graph import face_adjacency
-from .errors import MeshError
+from ..errors import MeshError
 from .shape_index import face_areas
 
 __all__ = ["MeshReport", "check_arrays", "check_mesh", "mesh_report"]

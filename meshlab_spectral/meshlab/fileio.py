@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import MeshError
+from ..errors import MeshError
 
 __all__ = ["atomic_write", "write_text", "write_seg", "read_seg", "HeaderCounts", "read_header_counts",
            "diagnose_off"]

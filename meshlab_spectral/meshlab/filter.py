@@ -1,12 +1,7 @@
-"""The pymeshlab filter layer: the only module that talks to ``pymeshlab.MeshSet``.
+"""The pymeshlab filter layer: segment the current mesh of a MeshSet and write the result back.
 
-- :func:`load_meshset` reads a file with the checks pymeshlab does not make
-  (out-of-range face indices load silently and crash the next filter;
-  NaN/inf vertices are dropped together with their faces).
-- :func:`principal_curvatures` runs pymeshlab's curvature filter on a private
-  copy, so the caller's mesh (vertex colours, normals, vertex order) is not
-  touched, and returns per-vertex values in the caller's vertex order.
-- :func:`segment_meshset` = curvatures + :func:`meshlab_spectral.segment`.
+- :func:`segment_meshset` = curvatures (:mod:`.curvature`) + the numerical
+  core's :func:`~meshlab_spectral.core.segmentation.segment`.
 - :func:`apply` writes the result back into the same mesh, as a MeshLab
   filter would: face quality = segment id, face colour from a fixed palette,
   named face custom attributes, and optionally one layer per segment.
@@ -23,16 +18,16 @@ used for all three. The names actually used are returned.
 from __future__ import annotations
 
 import os
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import fileio as msio
-from .errors import MeshError, ParameterError
-from .mesh_checks import check_arrays, check_mesh
-from .presets import DEFAULT_PRESET
-from .segmentation import Segmentation, segment
+from ..core.mesh_checks import check_mesh
+from ..core.presets import DEFAULT_PRESET
+from ..core.segmentation import Segmentation, segment
+from ..errors import MeshError, ParameterError
+from .curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures
+from .io import _exceptions, _pymeshlab, load_meshset, mesh_arrays, save_meshset
 
 __all__ = [
     "CURVATURE_METHODS",
@@ -46,193 +41,6 @@ __all__ = [
     "palette",
     "save_meshset",
 ]
-
-#: pymeshlab's principal-curvature methods plus "Discrete" (Meyer et al.'s
-#: mean/Gaussian curvature filter, k = H +- sqrt(H^2 - K)).
-CURVATURE_METHODS = (
-    "Quadric Fitting",
-    "Taubin approximation",
-    "Normal Cycles",
-    "Scale Dependent Quadric Fitting",
-    "Principal Component Analysis",
-    "Discrete",
-)
-#: Chosen by measurement (README "Curvature"): accurate on analytic shapes,
-#: one filter run for both curvatures, and it ran on all 190 PSB development
-#: meshes, while "Quadric Fitting" aborts the whole process (double free
-#: inside pymeshlab) on two of them (302, 327).
-DEFAULT_CURVATURE_METHOD = "Discrete"
-
-
-def _pymeshlab():
-    import pymeshlab
-
-    return pymeshlab
-
-
-def _exceptions():
-    pm = _pymeshlab()
-    names = ["PyMeshLabException", "InvalidEnumException", "MissingComponentException",
-             "MissingCompactnessException", "InvalidPercentageException"]
-    return tuple(getattr(pm, n) for n in names if hasattr(pm, n))
-
-
-def load_meshset(path):
-    """Load a mesh file into a new MeshSet, refusing what pymeshlab would mangle.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-
-    Returns
-    -------
-    pymeshlab.MeshSet with the mesh as current mesh.
-
-    Raises
-    ------
-    MeshError
-        Missing or unreadable file, no faces, out-of-range face indices,
-        NaN/inf vertices (found in the file header / data before pymeshlab
-        would silently drop them).
-    """
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise MeshError(f"mesh {path}: no such file")
-    header = msio.read_header_counts(path)
-    if header is not None and header.problem:
-        raise MeshError(f"mesh {path}: {header.problem}")
-    pm = _pymeshlab()
-    ms = pm.MeshSet()
-    try:
-        ms.load_new_mesh(path)
-    except _exceptions() as exc:
-        raise MeshError(f"mesh {path}: pymeshlab cannot read it ({str(exc).strip()})") from None
-    m = ms.current_mesh()
-    if m.face_number() == 0:
-        raise MeshError(f"mesh {path}: has no faces ({m.vertex_number()} vertices): a point "
-                        "cloud cannot be segmented")
-    check_arrays(m.vertex_matrix(), m.face_matrix(), path)
-    # Fewer elements than declared: pymeshlab dropped some (polygons may add faces).
-    if header is not None and ((header.n_faces or 0) > m.face_number()
-                               or (header.n_vertices or 0) > m.vertex_number()):
-        detail = msio.diagnose_off(path) if path.lower().endswith(".off") else None
-        raise MeshError(f"mesh {path}: the file declares {header.n_vertices} vertices and "
-                        f"{header.n_faces} faces but pymeshlab loaded {m.vertex_number()} and "
-                        f"{m.face_number()} (it drops NaN/inf vertices with their faces, so face "
-                        f"order would not match the file)" + (f": {detail}" if detail else ""))
-    return ms
-
-
-def mesh_arrays(mesh, name="input"):
-    """Vertices and faces of a pymeshlab Mesh, validated.
-
-    Returns
-    -------
-    vertices : (n_vertices, 3) float64 array
-    faces : (n_faces, 3) int64 array
-    """
-    if mesh.face_number() == 0:
-        raise MeshError(f"mesh {name}: has no faces ({mesh.vertex_number()} vertices): a point "
-                        "cloud cannot be segmented")
-    return check_arrays(mesh.vertex_matrix(), mesh.face_matrix(), name)
-
-
-def _curvature_copy(vertices, faces):
-    """Compact copy with only referenced vertices (the filters drop the others)."""
-    used, inverse = np.unique(faces, return_inverse=True)
-    return used, vertices[used], inverse.reshape(faces.shape).astype(np.int32)
-
-
-def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name="input",
-                         repair=False):
-    """Per-vertex principal curvatures from pymeshlab, on a private copy.
-
-    Parameters
-    ----------
-    vertices : (n_vertices, 3) float array
-    faces : (n_faces, 3) int array
-    method : str, one of :data:`CURVATURE_METHODS`.
-    name : str, for messages.
-    repair : bool
-        On non-manifold edges, compute the curvature on a copy repaired with
-        ``meshing_repair_non_manifold_edges(method='Split Vertices')`` and map
-        it back by vertex position (the caller's faces are not changed).
-
-    Returns
-    -------
-    k1, k2 : (n_vertices,) float64 arrays, ``k1 >= k2`` (1 / length),
-        0 on unreferenced vertices; pymeshlab's sign (mean curvature > 0 on a
-        convex sphere with outward normals).
-    """
-    if method not in CURVATURE_METHODS:
-        raise ParameterError(f"unknown curvature method {method!r}; choose one of "
-                             f"{list(CURVATURE_METHODS)}")
-    if method == "Principal Component Analysis":
-        warnings.warn("'Principal Component Analysis' returns covariance eigenvalues that grow "
-                      "with mesh density, not curvatures", stacklevel=2)
-    pm = _pymeshlab()
-    v, f = check_arrays(vertices, faces, name)
-    used, cv, cf = _curvature_copy(v, f)
-    ms = pm.MeshSet()
-    ms.add_mesh(pm.Mesh(vertex_matrix=cv, face_matrix=cf))
-    if repair:
-        ms.meshing_repair_non_manifold_edges(method="Split Vertices")
-        # The repair leaves unreferenced vertices, on which the curvature filter
-        # segfaults with autoclean=False: rebuild a compact copy.
-        rm = ms.current_mesh()
-        rm.compact()
-        _, rv, rf = _curvature_copy(rm.vertex_matrix(), rm.face_matrix())
-        ms = pm.MeshSet()
-        ms.add_mesh(pm.Mesh(vertex_matrix=rv, face_matrix=rf))
-    try:
-        if method == "Discrete":
-            ms.compute_scalar_by_discrete_curvature_per_vertex(curvaturetype="Mean Curvature")
-            m = ms.current_mesh()
-            h = m.vertex_custom_scalar_attribute_array("KH")
-            g = m.vertex_custom_scalar_attribute_array("KG")
-            root = np.sqrt(np.maximum(h * h - g, 0.0))
-            ka, kb = h + root, h - root
-        else:
-            vals = []
-            for which in ("Min Curvature", "Max Curvature"):
-                ms.compute_curvature_principal_directions_per_vertex(
-                    method=method, curvcolormethod=which, autoclean=False)
-                vals.append(ms.current_mesh().vertex_scalar_array().copy())
-            ka, kb = vals
-    except _exceptions() as exc:
-        msg = str(exc).strip().replace("\n", " ")
-        hint = ""
-        if "manifold" in msg:
-            hint = "; pass repair=True to compute curvature on a repaired copy"
-        raise MeshError(f"mesh {name}: pymeshlab curvature filter failed: {msg}{hint}") from None
-    mv = ms.current_mesh().vertex_matrix()
-    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, cv)):
-        # Vertices were renumbered (repair, or a filter's clean-up): map by position.
-        ka, kb = _map_by_position(cv, mv, ka, kb, name)
-    k1 = np.zeros(v.shape[0])
-    k2 = np.zeros(v.shape[0])
-    k1[used] = np.maximum(ka, kb)
-    k2[used] = np.minimum(ka, kb)
-    bad = ~(np.isfinite(k1) & np.isfinite(k2))
-    if bad.any():
-        k1[bad] = 0.0
-        k2[bad] = 0.0
-    return k1, k2
-
-
-def _map_by_position(target, source, ka, kb, name):
-    """Values of ``source`` vertices moved onto ``target`` vertices at the same position."""
-    keys_s = np.ascontiguousarray(source).view([("x", "f8"), ("y", "f8"), ("z", "f8")]).ravel()
-    keys_t = np.ascontiguousarray(target).view([("x", "f8"), ("y", "f8"), ("z", "f8")]).ravel()
-    order = np.argsort(keys_s, kind="stable")
-    pos = np.searchsorted(keys_s[order], keys_t)
-    pos = np.clip(pos, 0, order.size - 1)
-    hit = keys_s[order][pos] == keys_t
-    if not hit.all():
-        raise MeshError(f"mesh {name}: the curvature filter moved {int((~hit).sum())} vertices; "
-                        "cannot map curvatures back")
-    idx = order[pos]
-    return ka[idx], kb[idx]
 
 
 def _resolve_source(source):
@@ -451,30 +259,3 @@ def _add_segment_layers(ms, labels):
         ms.set_current_mesh(src)
     return ids
 
-
-def save_meshset(ms, path, *, overwrite=True, **save_options):
-    """Save the current mesh atomically (temporary file in the same folder, then rename).
-
-    PLY keeps face quality and colour (``save_face_quality``/``save_face_color``
-    are on by default); OFF keeps per-face colour; OBJ keeps colour only via
-    materials; STL keeps neither. Custom attributes are written to PLY with
-    ``__ca_fs__{name}=True`` options.
-
-    Parameters
-    ----------
-    ms : pymeshlab.MeshSet
-    path : str or os.PathLike, its extension selects the format.
-    overwrite : bool, refuse an existing file when False.
-    **save_options : passed to ``save_current_mesh``.
-    """
-    path = os.fspath(path)
-    if not overwrite and os.path.exists(path):
-        raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
-
-    def write(tmp):
-        try:
-            ms.save_current_mesh(tmp, **save_options)
-        except _exceptions() as exc:
-            raise MeshError(f"cannot save {path}: {str(exc).strip()}") from None
-
-    msio.atomic_write(path, write, keep_suffix=True)

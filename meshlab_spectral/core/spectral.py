@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = ["spectral_embedding", "normalize_rows", "fiedler_vector", "choose_solver"]
 

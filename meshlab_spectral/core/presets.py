@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = ["PRESETS", "DEFAULT_PRESET", "resolve_options", "OPTION_DOCS"]
 

@@ -46,7 +46,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, node_volume
-from .errors import ParameterError
+from ..errors import ParameterError
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
 
 __all__ = ["HierarchyNode", "Split", "Hierarchy", "recursive_bisection", "best_cut"]

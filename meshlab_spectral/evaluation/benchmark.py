@@ -26,9 +26,9 @@ import time
 
 import numpy as np
 
-from . import fileio
-from .evaluation import METRICS, MeshEvaluator, npri_from_terms, same_segment_fraction
-from .parallel import peak_rss_mb, reset_peak_rss, run_tasks
+from ..meshlab import fileio
+from .metrics import METRICS, MeshEvaluator, npri_from_terms, same_segment_fraction
+from ..runs.pool import peak_rss_mb, reset_peak_rss, run_tasks
 
 __all__ = ["resolve_data", "read_table", "benchmark_model", "run_benchmark", "summarize",
            "write_report", "REFERENCE_ROWS"]
@@ -115,7 +115,7 @@ def benchmark_model(model_id, category, k, data_dir, out_dir, preset, options, a
     Scores carry ``PRI`` and ``Pbar`` instead of NPRI (it needs the whole
     data set; :func:`summarize` completes it).
     """
-    from .meshlab_filter import load_meshset, segment_meshset
+    from ..meshlab.filter import load_meshset, segment_meshset
 
     reset_peak_rss()
     path = os.path.join(data_dir, "off", f"{model_id}.off")

@@ -4,7 +4,7 @@ Faces are nodes. Two faces are linked when they share a *manifold* edge, an
 edge used by exactly two faces. Boundary edges (one face) link nothing;
 non-manifold edges (three or more faces) also link nothing, so a fan of faces
 around such an edge is only connected through its other edges (pymeshlab's
-curvature filter refuses such meshes anyway; see ``meshlab_filter``).
+curvature filter refuses such meshes anyway; see ``meshlab_spectral.meshlab``).
 
 Weights
 -------

@@ -48,8 +48,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from .dual_graph import face_adjacency
-from .shape_index import face_areas, mesh_scale
+from ..core.dual_graph import face_adjacency
+from ..core.shape_index import face_areas, mesh_scale
 
 __all__ = [
     "contingency",

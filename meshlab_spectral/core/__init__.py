@@ -1,0 +1,14 @@
+"""The numerical core: triangle arrays in, face labels out (numpy and scipy only).
+
+Stages in the order data flows: :mod:`.shape_index` (principal curvatures ->
+shape index, curvedness, flatness), :mod:`.dual_graph` (face adjacency and
+similarity weights), :mod:`.spectral` (the generalised eigenproblem
+``L u = lambda D u``), :mod:`.cheeger` (the normalized Cheeger sweep),
+:mod:`.recursive` (recursive 2-way cuts and their hierarchy), helped by
+:mod:`.coarsen` and :mod:`.refine`; :mod:`.segmentation` chains them
+(:func:`segment`), :mod:`.presets` names the parameter sets,
+:mod:`.mesh_checks` validates arrays and :mod:`.synthetic` makes analytic test
+meshes. Modules here may import numpy, scipy, the standard library, each other
+and :mod:`meshlab_spectral.errors`; never pymeshlab or another room of the
+package (a test enforces it).
+"""

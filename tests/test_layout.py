@@ -1,0 +1,87 @@
+"""The package layout keeps its promises: the core never reaches the host layer,
+old module paths still work, and importing the package is cheap."""
+
+import ast
+import os
+import pkgutil
+import subprocess
+import sys
+
+import meshlab_spectral
+
+PKG = os.path.dirname(meshlab_spectral.__file__)
+
+
+def _core_modules():
+    return sorted(m.name for m in pkgutil.iter_modules([os.path.join(PKG, "core")]))
+
+
+def test_every_core_module_imports_with_pymeshlab_unimportable():
+    # sys.modules[name] = None makes "import pymeshlab" raise ImportError.
+    mods = ", ".join(f"'meshlab_spectral.core.{m}'" for m in _core_modules())
+    code = ("import sys, importlib\n"
+            "sys.modules['pymeshlab'] = None\n"
+            f"for m in [{mods}]:\n"
+            "    importlib.import_module(m)\n"
+            "import meshlab_spectral.evaluation.metrics\n"
+            "print(len([m for m in sys.modules if m.startswith('meshlab_spectral.core.')]))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout) == len(_core_modules()) >= 10
+
+
+def test_no_import_arrow_runs_from_the_core_to_another_room():
+    # Static check, including imports inside functions: core modules import only
+    # the standard library, numpy, scipy, each other and meshlab_spectral.errors.
+    allowed_third_party = {"numpy", "scipy", "pyamg"}
+    for name in _core_modules():
+        path = os.path.join(PKG, "core", name + ".py")
+        tree = ast.parse(open(path).read(), path)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                if node.level == 1:
+                    continue  # a sibling core module
+                if node.level == 2:
+                    assert node.module == "errors", f"{name}: from ..{node.module}"
+                    continue
+                top = (node.module or "").split(".")[0]
+            elif isinstance(node, ast.Import):
+                top = node.names[0].name.split(".")[0]
+            else:
+                continue
+            assert top != "meshlab_spectral", f"{name} imports {top} absolutely"
+            assert top in allowed_third_party or top in sys.stdlib_module_names or top == "__future__", \
+                f"core/{name}.py imports {top}"
+
+
+def test_old_module_paths_are_the_new_modules():
+    from meshlab_spectral.core import synthetic
+    from meshlab_spectral.meshlab import filter as mfilter
+    from meshlab_spectral.meshlab import mlx
+
+    import meshlab_spectral.meshlab_filter as old_filter
+    import meshlab_spectral.mlx as old_mlx
+    from meshlab_spectral.fileio import write_seg
+    from meshlab_spectral.synthetic import uv_sphere
+
+    assert old_filter is mfilter and old_mlx is mlx and uv_sphere is synthetic.uv_sphere
+    assert write_seg.__module__ == "meshlab_spectral.meshlab.fileio"
+    assert old_mlx.__spec__.name == "meshlab_spectral.meshlab.mlx"
+    assert meshlab_spectral.render.__name__ == "meshlab_spectral.views.render"
+
+
+def test_import_is_lazy_and_dir_lists_the_public_api():
+    code = ("import sys, meshlab_spectral as m\n"
+            "print('pymeshlab' in sys.modules, 'scipy' in sys.modules, 'apply' in dir(m))\n"
+            "m.segment\n"
+            "print('scipy' in sys.modules, 'pymeshlab' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False", "True", "True", "False"]
+    for name in meshlab_spectral.__all__:
+        assert getattr(meshlab_spectral, name) is not None
+
+
+def test_every_folder_says_what_lives_there():
+    for room in ("core", "meshlab", "runs", "views", "evaluation"):
+        doc = ast.get_docstring(ast.parse(open(os.path.join(PKG, room, "__init__.py")).read()))
+        assert doc and "import" in doc, room
