@@ -1,4 +1,6 @@
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,21 +21,27 @@ def chain():
     return synthetic.sphere_chain(3)
 
 
+_STAR = """
+import sys, pymeshlab
+cap = lambda ax: ("(sqrt((" + ("y" if ax != "y" else "x") + ")^2+z^2+(max(abs(" + ax + ")-2.2,0))^2)-0.3)")
+ms = pymeshlab.MeshSet()
+ms.create_implicit_surface(expr="min(sqrt(x^2+y^2+z^2)-1, min(" + cap("x") + ", " + cap("y") + "))",
+                           minx=-3, miny=-3, minz=-1.2, maxx=3, maxy=3, maxz=1.2, voxelsize=0.06)
+ms.meshing_remove_null_faces()
+ms.meshing_isotropic_explicit_remeshing(iterations=6, targetlen=pymeshlab.PercentageValue(1.2))
+ms.save_current_mesh(sys.argv[1])
+"""
+
+
 @pytest.fixture(scope="session")
 def star_path(tmp_path_factory):
-    """A sphere with four capsule arms (sharp concave creases), remeshed by pymeshlab."""
-    import pymeshlab
+    """A sphere with four capsule arms (sharp concave creases), remeshed by pymeshlab.
 
-    cap = lambda ax: (f"(sqrt(({'y' if ax != 'y' else 'x'})^2+z^2+(max(abs({ax})-2.2,0))^2)-0.3)")
-    ms = pymeshlab.MeshSet()
-    ms.create_implicit_surface(expr=f"min(sqrt(x^2+y^2+z^2)-1, min({cap('x')}, {cap('y')}))",
-                               minx=-3, miny=-3, minz=-1.2, maxx=3, maxy=3, maxz=1.2,
-                               voxelsize=0.06)
-    ms.meshing_remove_null_faces()
-    ms.meshing_isotropic_explicit_remeshing(iterations=6,
-                                            targetlen=pymeshlab.PercentageValue(1.2))
+    Made in a subprocess: pymeshlab's isotropic remeshing reads uninitialised
+    memory (valgrind), which the test process should not share.
+    """
     path = str(tmp_path_factory.mktemp("star") / "star.ply")
-    ms.save_current_mesh(path)
+    subprocess.run([sys.executable, "-c", _STAR, path], check=True, timeout=300)
     return path
 
 

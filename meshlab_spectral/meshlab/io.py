@@ -1,20 +1,26 @@
 """Reading and writing meshes with pymeshlab, with the checks pymeshlab does not make.
 
-- :func:`load_meshset` reads a file and refuses what pymeshlab would mangle
-  (out-of-range face indices load silently and crash the next filter;
-  NaN/inf vertices are dropped together with their faces).
+- :func:`load_mesh_file` / :func:`load_meshset` read a file after checking its
+  content with :mod:`.meshfile` (pymeshlab's loader damages the heap on faces
+  that index missing vertices, and drops NaN/inf vertices with their faces),
+  and verify what pymeshlab loaded against the file.
 - :func:`save_meshset` saves the current mesh atomically.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
+
+import numpy as np
 
 from ..core.mesh_checks import check_arrays
 from ..errors import MeshError
 from . import fileio as msio
+from .meshfile import MeshFileScan, scan_mesh_file
 
-__all__ = ["load_meshset", "mesh_arrays", "save_meshset"]
+__all__ = ["LoadedMesh", "load_mesh_file", "load_meshset", "mesh_arrays", "save_meshset",
+           "keep_cwd"]
 
 
 def _pymeshlab():
@@ -30,8 +36,62 @@ def _exceptions():
     return tuple(getattr(pm, n) for n in names if hasattr(pm, n))
 
 
-def load_meshset(path):
-    """Load a mesh file into a new MeshSet, refusing what pymeshlab would mangle.
+@dataclass
+class LoadedMesh:
+    """A mesh file loaded into a new MeshSet, with what the file itself declares.
+
+    Attributes
+    ----------
+    meshset : pymeshlab.MeshSet, the mesh is its current mesh.
+    path : str, absolute path of the file.
+    scan : MeshFileScan or None (a format :mod:`.meshfile` does not read).
+    face_of_triangle : (n_triangles,) int64 array or None
+        Input face of every loaded triangle when the file has polygons
+        (pymeshlab triangulates them); None when the loaded faces are the
+        file's faces one for one.
+    notes : list of str, what was found and done while loading.
+    """
+
+    meshset: object
+    path: str
+    scan: MeshFileScan | None
+    face_of_triangle: np.ndarray | None
+    notes: list
+
+    @property
+    def n_input_faces(self):
+        if self.scan is not None:
+            return self.scan.n_faces
+        return self.meshset.current_mesh().face_number()
+
+
+class keep_cwd:
+    """Restore the working directory on exit: a failed pymeshlab load changes it
+    to the failed file's folder, which would move every later relative path."""
+
+    def __enter__(self):
+        self.cwd = os.getcwd()
+        return self
+
+    def __exit__(self, *exc):
+        if os.getcwd() != self.cwd:
+            os.chdir(self.cwd)
+        return False
+
+
+def load_mesh_file(path):
+    """Load a mesh file, checking its content before pymeshlab reads it.
+
+    OFF, PLY, OBJ and STL files are parsed with numpy first
+    (:func:`~.meshfile.scan_mesh_file`): faces indexing missing vertices and
+    NaN/inf coordinates are refused before pymeshlab, whose loader writes
+    past its vertex array on the former and silently drops the latter with
+    their faces. After loading, the faces pymeshlab holds are compared with
+    the file's: the same triangles in the same order, or, for polygons, one
+    fan of triangles per polygon (``face_of_triangle``). STL files are built
+    from their own triangles (pymeshlab's STL reader drops zero-area facets)
+    with coincident corners welded. Other formats are loaded as pymeshlab
+    reads them and checked afterwards.
 
     Parameters
     ----------
@@ -39,41 +99,97 @@ def load_meshset(path):
 
     Returns
     -------
-    pymeshlab.MeshSet with the mesh as current mesh.
+    LoadedMesh
 
     Raises
     ------
-    MeshError
-        Missing or unreadable file, no faces, out-of-range face indices,
-        NaN/inf vertices (found in the file header / data before pymeshlab
-        would silently drop them).
+    MeshError naming the file: missing, unreadable, malformed, no faces,
+    out-of-range indices, NaN/inf coordinates, or faces pymeshlab misread.
     """
-    path = os.fspath(path)
+    path = os.path.abspath(os.fspath(path))
     if not os.path.isfile(path):
         raise MeshError(f"mesh {path}: no such file")
-    header = msio.read_header_counts(path)
-    if header is not None and header.problem:
-        raise MeshError(f"mesh {path}: {header.problem}")
+    if not os.access(path, os.R_OK):
+        raise MeshError(f"mesh {path}: permission denied")
+    scan = scan_mesh_file(path)
+    if scan is not None:
+        if scan.problem:
+            raise MeshError(f"mesh {path}: {scan.problem}")
+        if scan.n_faces == 0:
+            raise MeshError(f"mesh {path}: has no faces ({scan.n_vertices} vertices): a point "
+                            "cloud cannot be segmented")
     pm = _pymeshlab()
     ms = pm.MeshSet()
+    notes = []
+    if scan is not None and scan.format == "stl":
+        v, f = _weld(scan.vertices, scan.face_indices.reshape(-1, 3))
+        ms.add_mesh(pm.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)),
+                    os.path.basename(path))
+        return LoadedMesh(ms, path, scan, None, notes)
     try:
-        ms.load_new_mesh(path)
+        with keep_cwd():
+            ms.load_new_mesh(path)
     except _exceptions() as exc:
         raise MeshError(f"mesh {path}: pymeshlab cannot read it ({str(exc).strip()})") from None
     m = ms.current_mesh()
     if m.face_number() == 0:
         raise MeshError(f"mesh {path}: has no faces ({m.vertex_number()} vertices): a point "
                         "cloud cannot be segmented")
-    check_arrays(m.vertex_matrix(), m.face_matrix(), path)
-    # Fewer elements than declared: pymeshlab dropped some (polygons may add faces).
-    if header is not None and ((header.n_faces or 0) > m.face_number()
-                               or (header.n_vertices or 0) > m.vertex_number()):
-        detail = msio.diagnose_off(path) if path.lower().endswith(".off") else None
-        raise MeshError(f"mesh {path}: the file declares {header.n_vertices} vertices and "
-                        f"{header.n_faces} faces but pymeshlab loaded {m.vertex_number()} and "
-                        f"{m.face_number()} (it drops NaN/inf vertices with their faces, so face "
-                        f"order would not match the file)" + (f": {detail}" if detail else ""))
-    return ms
+    face_of_triangle = None
+    if scan is not None:
+        face_of_triangle = _match_faces(scan, m, path)
+        if face_of_triangle is not None:
+            notes.append(f"{int((scan.face_sizes > 3).sum())} of {scan.n_faces} faces are "
+                         f"polygons, triangulated into {m.face_number()} triangles; each input "
+                         "face gets the label of its triangles")
+    else:
+        check_arrays(m.vertex_matrix(), m.face_matrix(), path)
+    return LoadedMesh(ms, path, scan, face_of_triangle, notes)
+
+
+def load_meshset(path):
+    """Load a mesh file into a new MeshSet (see :func:`load_mesh_file` for the checks).
+
+    Returns
+    -------
+    pymeshlab.MeshSet with the mesh as current mesh.
+    """
+    return load_mesh_file(path).meshset
+
+
+def _weld(vertices, faces):
+    """Merge vertices at exactly the same position (an STL triangle soup)."""
+    uniq, inverse = np.unique(vertices, axis=0, return_inverse=True)
+    return uniq, inverse.ravel()[faces]
+
+
+def _match_faces(scan, mesh, path):
+    """Check pymeshlab's faces against the file's; the polygon map, or None if 1:1."""
+    nv, nf = mesh.vertex_number(), mesh.face_number()
+    if nv != scan.n_vertices:
+        raise MeshError(f"mesh {path}: the file has {scan.n_vertices} vertices but pymeshlab "
+                        f"loaded {nv}")
+    faces = mesh.face_matrix()
+    if scan.is_triangle_mesh:
+        if nf != scan.n_faces or not np.array_equal(faces, scan.face_indices.reshape(-1, 3)):
+            raise MeshError(f"mesh {path}: the file has {scan.n_faces} triangles but pymeshlab "
+                            f"loaded {nf} different ones (face order would not match the file)")
+        return None
+    if nf != scan.n_triangles:
+        raise MeshError(f"mesh {path}: {scan.n_faces} faces ({scan.n_triangles} triangles once "
+                        f"triangulated) but pymeshlab loaded {nf} triangles: it misread the "
+                        "polygons; triangulate the file first")
+    _, owner = scan.triangles()
+    # Each loaded triangle must use only corners of the polygon it is mapped to.
+    n = np.int64(scan.n_vertices)
+    corners = np.repeat(np.arange(scan.n_faces, dtype=np.int64), scan.face_sizes) * n \
+        + scan.face_indices
+    inside = np.isin(owner[:, None] * n + faces.astype(np.int64), corners)
+    if not inside.all():
+        bad = int(owner[~inside.all(axis=1)][0])
+        raise MeshError(f"mesh {path}: pymeshlab misread polygon face {bad} (its triangles use "
+                        "other vertices); triangulate the file first")
+    return owner
 
 
 def mesh_arrays(mesh, name="input"):

@@ -1,0 +1,131 @@
+"""Mesh files are read and checked before pymeshlab sees them.
+
+pymeshlab's loader writes past its vertex array on a face that indexes a
+missing vertex (valgrind: an invalid write in UpdateNormal::PerVertexAngleWeighted
+inside meshlab::loadMesh); that heap damage crashed the test suite later, in
+an unrelated test. So bad files must be refused without calling it at all.
+"""
+
+import os
+import struct
+
+import numpy as np
+import pymeshlab
+import pytest
+
+import meshlab_spectral
+from meshlab_spectral import MeshError
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.meshlab.io import load_mesh_file
+from meshlab_spectral.meshlab.meshfile import scan_mesh_file
+
+
+@pytest.fixture
+def no_pymeshlab_load(monkeypatch):
+    """Make any pymeshlab file load fail loudly."""
+    def refuse(self, *a, **k):
+        raise AssertionError("pymeshlab was asked to load a file the package should have refused")
+    monkeypatch.setattr(pymeshlab.MeshSet, "load_new_mesh", refuse)
+
+
+def _binary_ply(path, v, f):
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\n"
+            "property float x\nproperty float y\nproperty float z\n"
+            f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n")
+    with open(path, "wb") as fh:
+        fh.write(head.encode())
+        fh.write(np.asarray(v, "<f4").tobytes())
+        for tri in f:
+            fh.write(struct.pack("<B3i", 3, *tri))
+
+
+BAD_INDEX_FILES = {
+    "bad.off": "OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 1 7\n",
+    "bad.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 9\n",
+    "bad_ascii.ply": ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                      "property float z\nelement face 2\nproperty list uchar int vertex_indices\n"
+                      "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 5\n"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_INDEX_FILES) + ["bad_binary.ply"])
+def test_faces_indexing_missing_vertices_never_reach_pymeshlab(tmp_path, no_pymeshlab_load, name):
+    path = tmp_path / name
+    if name == "bad_binary.ply":
+        _binary_ply(path, [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2], [0, 1, 3]])
+    else:
+        path.write_text(BAD_INDEX_FILES[name])
+    with pytest.raises(MeshError, match=r"1 of 2 faces index missing vertices.*first bad faces: 1"):
+        meshlab_spectral.load_meshset(str(path))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("OFF\n3 1 0\n0 0 nan\n1 0 0\n0 1 0\n3 0 1 2\n", "NaN or inf"),
+    ("OFF\n3 1 0\n0 0 0\n1 0 0\n", "truncated: 2 of 3 vertices"),
+    ("OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n", "truncated: 1 of 2 faces"),
+    ("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n", "fewer than 3 vertices"),
+    ("OFF\n3 1000000000 0\n0 0 0\n", "larger than the file could hold"),
+    ("not a mesh\n", "not an OFF file"),
+])
+def test_malformed_off_is_described(tmp_path, no_pymeshlab_load, text, message):
+    path = tmp_path / "m.off"
+    path.write_text(text)
+    with pytest.raises(MeshError, match=message) as e:
+        load_mesh_file(str(path))
+    assert str(path) in str(e.value)
+
+
+def test_scan_agrees_with_pymeshlab_on_clean_files(tmp_path, sample_path):
+    # Oracle: pymeshlab's own reading of files pymeshlab wrote, in every format.
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(sample_path)
+    ref_v, ref_f = ms.current_mesh().vertex_matrix(), ms.current_mesh().face_matrix()
+    for name, opts in (("a.off", {}), ("b.ply", {"binary": True}), ("c.ply", {"binary": False}),
+                       ("d.obj", {})):
+        path = str(tmp_path / name)
+        ms.save_current_mesh(path, **opts)
+        scan = scan_mesh_file(path)
+        assert scan.problem is None, name
+        assert scan.is_triangle_mesh and scan.n_faces == len(ref_f)
+        assert np.array_equal(scan.face_indices.reshape(-1, 3), ref_f), name
+        assert np.allclose(scan.vertices, ref_v, rtol=1e-6, atol=1e-6), name
+
+
+def test_polygons_get_one_label_map_per_input_face(tmp_path):
+    # A cube of 6 quads: pymeshlab makes 12 triangles, two per input face.
+    v = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]
+    q = [(1, 4, 3, 2), (5, 6, 7, 8), (1, 2, 6, 5), (2, 3, 7, 6), (3, 4, 8, 7), (4, 1, 5, 8)]
+    path = tmp_path / "cube.obj"
+    path.write_text("".join(f"v {a} {b} {c}\n" for a, b, c in v)
+                    + "".join("f " + " ".join(map(str, f)) + "\n" for f in q))
+    lm = load_mesh_file(str(path))
+    assert lm.n_input_faces == 6 and lm.meshset.current_mesh().face_number() == 12
+    assert lm.face_of_triangle.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5]
+    assert "polygons" in lm.notes[0]
+
+
+def test_stl_keeps_every_facet_in_file_order(tmp_path):
+    # A zero-area facet in the middle: one triangle per facet, welded corners.
+    tris = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 0], [1, 0, 0], [2, 0, 0]],
+                     [[1, 0, 0], [1, 1, 0], [0, 1, 0]]], float)
+    path = tmp_path / "t.stl"
+    with open(path, "wb") as fh:
+        fh.write(b"\0" * 80 + struct.pack("<I", 3))
+        for t in tris:
+            fh.write(struct.pack("<3f", 0, 0, 1) + t.astype("<f4").tobytes() + b"\0\0")
+    ms = load_mesh_file(str(path)).meshset  # a Mesh must not outlive its MeshSet
+    m = ms.current_mesh()
+    assert m.face_number() == 3 and m.vertex_number() == 5
+    assert np.allclose(m.vertex_matrix()[m.face_matrix()], tris)
+
+
+def test_a_failed_load_leaves_the_working_directory_alone(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub").mkdir()
+    bad = tmp_path / "sub" / "garbage.ply"
+    bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                    b"property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                    b"end_header\n0 0 0\n")
+    with pytest.raises(MeshError):
+        load_mesh_file(str(bad))
+    assert os.getcwd() == str(tmp_path)
