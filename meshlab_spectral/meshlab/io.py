@@ -9,7 +9,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,6 +66,25 @@ class LoadedMesh:
         if self.scan is not None:
             return self.scan.n_faces
         return self.meshset.current_mesh().face_number()
+
+    def input_labels(self, labels):
+        """Labels per face of the file (one per polygon) from labels per loaded triangle.
+
+        Parameters
+        ----------
+        labels : (n_triangles,) int array, made constant per polygon by
+            segmenting with ``face_groups=face_of_triangle``.
+
+        Returns
+        -------
+        (n_input_faces,) int64 array.
+        """
+        labels = np.asarray(labels, np.int64)
+        if self.face_of_triangle is None:
+            return labels
+        out = np.empty(self.n_input_faces, np.int64)
+        out[self.face_of_triangle] = labels
+        return out
 
 
 class keep_cwd:
@@ -127,8 +149,8 @@ def load_mesh_file(path):
                     os.path.basename(path))
         return LoadedMesh(ms, path, scan, None, notes)
     try:
-        with keep_cwd():
-            ms.load_new_mesh(path)
+        with keep_cwd(), _ascii_alias(path) as readable:
+            ms.load_new_mesh(readable)
     except _exceptions() as exc:
         raise MeshError(f"mesh {path}: pymeshlab cannot read it ({str(exc).strip()})") from None
     m = ms.current_mesh()
@@ -145,6 +167,27 @@ def load_mesh_file(path):
     else:
         check_arrays(m.vertex_matrix(), m.face_matrix(), path)
     return LoadedMesh(ms, path, scan, face_of_triangle, notes)
+
+
+@contextlib.contextmanager
+def _ascii_alias(path):
+    """An ASCII path to the file: pymeshlab mangles non-ASCII paths under a
+    non-UTF-8 locale (its Qt codec is fixed at start-up). The alias folder also
+    links the file's ASCII-named siblings, so an OBJ finds its materials."""
+    if path.isascii():
+        yield path
+        return
+    work = tempfile.mkdtemp(prefix="mls-load-")
+    try:
+        folder = os.path.dirname(path)
+        for sibling in os.listdir(folder):
+            if sibling.isascii():
+                os.symlink(os.path.join(folder, sibling), os.path.join(work, sibling))
+        alias = os.path.join(work, "mesh-alias" + os.path.splitext(path)[1])
+        os.symlink(path, alias)
+        yield alias
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def load_meshset(path):
@@ -207,7 +250,15 @@ def mesh_arrays(mesh, name="input"):
 
 
 def save_meshset(ms, path, *, overwrite=True, **save_options):
-    """Save the current mesh atomically (temporary file in the same folder, then rename).
+    """Save the current mesh atomically, with its companion files.
+
+    pymeshlab writes into a private folder beside the target, under the
+    target's own file name (so an OBJ's ``mtllib`` line names the final
+    ``.mtl``); companion files named after the output (``out.obj.mtl``) are
+    moved next to it first and the mesh file last, each atomically. Other
+    files pymeshlab writes there (texture images) are added only where no
+    file of that name exists, never replaced. Non-ASCII paths, which
+    pymeshlab mangles under a non-UTF-8 locale, go through an ASCII name.
 
     PLY keeps face quality and colour (``save_face_quality``/``save_face_color``
     are on by default); OFF keeps per-face colour; OBJ keeps colour only via
@@ -221,15 +272,46 @@ def save_meshset(ms, path, *, overwrite=True, **save_options):
     overwrite : bool, refuse an existing file when False.
     **save_options : passed to ``save_current_mesh``.
     """
-    path = os.fspath(path)
+    path = os.path.abspath(os.fspath(path))
     if not overwrite and os.path.exists(path):
-        raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
-
-    def write(tmp):
+        raise FileExistsError(f"{path} exists; pass --overwrite (overwrite=True) to replace it")
+    folder, name = os.path.split(path)
+    os.makedirs(folder, exist_ok=True)
+    msio.remove_stale_temporaries(path)
+    ascii_name = name if name.isascii() else "mesh" + os.path.splitext(name)[1]
+    if path.isascii():
+        work = tempfile.mkdtemp(prefix=msio.temp_prefix(path), dir=folder)
+    else:
+        work = tempfile.mkdtemp(prefix="mls-save-")
+    try:
         try:
-            ms.save_current_mesh(tmp, **save_options)
+            ms.save_current_mesh(os.path.join(work, ascii_name), **save_options)
         except _exceptions() as exc:
             raise MeshError(f"cannot save {path}: {str(exc).strip()}") from None
+        written = sorted(os.listdir(work))
+        if ascii_name not in written:
+            raise MeshError(f"cannot save {path}: pymeshlab wrote no file")
+        if ascii_name != name and ascii_name.lower().endswith(".obj"):
+            _rename_mtllib(os.path.join(work, ascii_name), ascii_name, name)
+        for extra in written:
+            if extra == ascii_name:
+                continue
+            final = name + extra[len(ascii_name):] if extra.startswith(ascii_name) else extra
+            target = os.path.join(folder, final)
+            if final.startswith(name):
+                msio.atomic_move(os.path.join(work, extra), target, overwrite=overwrite)
+            elif not os.path.exists(target):
+                msio.atomic_move(os.path.join(work, extra), target, overwrite=False)
+        msio.atomic_move(os.path.join(work, ascii_name), path, overwrite=overwrite)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
-    msio.atomic_write(path, write, keep_suffix=True)
 
+def _rename_mtllib(obj_path, old, new):
+    """Point an OBJ's ``mtllib`` line at the companion of its final name."""
+    with open(obj_path, "rb") as fh:
+        data = fh.read()
+    data = data.replace(f"mtllib ./{old}.mtl".encode(), f"mtllib ./{new}.mtl".encode(), 1)
+    data = data.replace(f"mtllib {old}.mtl".encode(), f"mtllib {new}.mtl".encode(), 1)
+    with open(obj_path, "wb") as fh:
+        fh.write(data)
