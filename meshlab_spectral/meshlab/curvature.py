@@ -11,11 +11,10 @@ import warnings
 
 import numpy as np
 
-from ..core.mesh_checks import check_arrays
 from ..errors import MeshError, ParameterError
-from .io import _exceptions, _pymeshlab
 
-__all__ = ["CURVATURE_METHODS", "DEFAULT_CURVATURE_METHOD", "principal_curvatures"]
+__all__ = ["CURVATURE_METHODS", "DEFAULT_CURVATURE_METHOD", "ISOLATED_METHODS", "principal_curvatures",
+           "resolve_curvature_method"]
 
 #: pymeshlab's principal-curvature methods plus "Discrete" (Meyer et al.'s
 #: mean/Gaussian curvature filter, k = H +- sqrt(H^2 - K)).
@@ -36,26 +35,91 @@ CURVATURE_METHODS = (
 DEFAULT_CURVATURE_METHOD = "Discrete"
 
 
+#: Methods that can end the whole process inside pymeshlab: "Quadric
+#: Fitting" aborts with a double free on PSB models 302 and 327, and "Scale
+#: Dependent Quadric Fitting" aborts or loops forever (ignoring Ctrl-C) on
+#: components of a few triangles. They run in a child process, so a crash
+#: there is an error here, not the end of the caller's program.
+ISOLATED_METHODS = ("Quadric Fitting", "Scale Dependent Quadric Fitting")
+
+#: Scale Dependent Quadric Fitting only sees components with at least this many
+#: faces (a 4-face tetrahedron made it loop forever, an 8-face octahedron abort,
+#: alone or beside a larger mesh); smaller ones get zero curvature.
+SDQF_MIN_COMPONENT_FACES = 50
+
+_ALIASES = {
+    "quadric": "Quadric Fitting", "qf": "Quadric Fitting",
+    "taubin": "Taubin approximation",
+    "normalcycles": "Normal Cycles", "cycles": "Normal Cycles",
+    "scaledependent": "Scale Dependent Quadric Fitting", "sdqf": "Scale Dependent Quadric Fitting",
+    "pca": "Principal Component Analysis",
+    "discrete": "Discrete", "meyer": "Discrete",
+}
+
+
+def _key(name):
+    return "".join(ch for ch in str(name).lower() if ch.isalnum())
+
+
+def resolve_curvature_method(name):
+    """The canonical method name for a full name in any case or a short name.
+
+    ``"quadric"`` -> ``"Quadric Fitting"``, ``"sdqf"`` -> ``"Scale Dependent
+    Quadric Fitting"``, ``"discrete"``, ``"taubin"``, ``"pca"``, ...
+
+    Raises
+    ------
+    ParameterError for an unknown name, listing the valid ones.
+    """
+    key = _key(name)
+    for method in CURVATURE_METHODS:
+        if _key(method) == key:
+            return method
+    if key in _ALIASES:
+        return _ALIASES[key]
+    raise ParameterError(f"unknown curvature method {name!r}; choose one of "
+                         f"{list(CURVATURE_METHODS)} or a short name "
+                         f"({', '.join(sorted(_ALIASES))})")
+
+
 def _curvature_copy(vertices, faces):
     """Compact copy with only referenced vertices (the filters drop the others)."""
     used, inverse = np.unique(faces, return_inverse=True)
     return used, vertices[used], inverse.reshape(faces.shape).astype(np.int32)
 
 
+def _unit_scale(vertices):
+    """A power of two bringing the largest coordinate into [0.5, 1).
+
+    pymeshlab's curvature filters have absolute thresholds: on a unit sphere
+    scaled below ~1e-9 or above ~1e30 the discrete filter returns 0 everywhere,
+    and coordinates near 1e306 abort the process. Scaling by a power of two
+    is exact, so meshes already of ordinary size get bit-identical values.
+    """
+    top = float(np.abs(vertices).max()) if vertices.size else 0.0
+    if top == 0.0:
+        return 1.0
+    return float(np.ldexp(1.0, -int(np.frexp(top)[1])))
+
+
 def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name="input",
-                         repair=False):
+                         repair=False, isolate=None):
     """Per-vertex principal curvatures from pymeshlab, on a private copy.
 
     Parameters
     ----------
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array
-    method : str, one of :data:`CURVATURE_METHODS`.
+    method : str, one of :data:`CURVATURE_METHODS` or a short name
+        (:func:`resolve_curvature_method`).
     name : str, for messages.
     repair : bool
         On non-manifold edges, compute the curvature on a copy repaired with
         ``meshing_repair_non_manifold_edges(method='Split Vertices')`` and map
         it back by vertex position (the caller's faces are not changed).
+    isolate : bool, optional
+        Run the filter in a child process; default: for
+        :data:`ISOLATED_METHODS` only.
 
     Returns
     -------
@@ -63,15 +127,70 @@ def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name=
         0 on unreferenced vertices; pymeshlab's sign (mean curvature > 0 on a
         convex sphere with outward normals).
     """
-    if method not in CURVATURE_METHODS:
-        raise ParameterError(f"unknown curvature method {method!r}; choose one of "
-                             f"{list(CURVATURE_METHODS)}")
+    from ..core.mesh_checks import check_arrays
+
+    method = resolve_curvature_method(method)
     if method == "Principal Component Analysis":
         warnings.warn("'Principal Component Analysis' returns covariance eigenvalues that grow "
                       "with mesh density, not curvatures", stacklevel=2)
-    pm = _pymeshlab()
     v, f = check_arrays(vertices, faces, name)
+    if method == "Scale Dependent Quadric Fitting":
+        f = _without_small_components(f, SDQF_MIN_COMPONENT_FACES, name)
     used, cv, cf = _curvature_copy(v, f)
+    scale = _unit_scale(cv)
+    args = (cv * scale, cf, method, repair, name)
+    if isolate is None:
+        isolate = method in ISOLATED_METHODS
+    ka, kb, mv = _isolated(args, method, name) if isolate else _filter_values(*args)
+    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, args[0])):
+        # Vertices were renumbered (repair, or a filter's clean-up): map by position.
+        ka, kb = _map_by_position(args[0], mv, ka, kb, name)
+    k1 = np.zeros(v.shape[0])
+    k2 = np.zeros(v.shape[0])
+    k1[used] = np.maximum(ka, kb) * scale
+    k2[used] = np.minimum(ka, kb) * scale
+    bad = ~(np.isfinite(k1) & np.isfinite(k2))
+    if bad.any():
+        k1[bad] = 0.0
+        k2[bad] = 0.0
+    return k1, k2
+
+
+def _without_small_components(faces, min_faces, name):
+    from scipy.sparse.csgraph import connected_components
+
+    from ..core.dual_graph import face_adjacency, similarity_matrix
+
+    adj = face_adjacency(faces)
+    a = similarity_matrix(adj, np.ones(adj.pairs.shape[0]), faces.shape[0])
+    _, comp = connected_components(a, directed=False)
+    big = np.bincount(comp)[comp] >= min_faces
+    if not big.any():
+        raise MeshError(f"mesh {name}: every component has fewer than {min_faces} faces; "
+                        "'Scale Dependent Quadric Fitting' loops forever or aborts on such "
+                        f"small pieces (use the default {DEFAULT_CURVATURE_METHOD!r})")
+    return faces[big]
+
+
+def _isolated(args, method, name):
+    """:func:`_filter_values` in a child process (see :data:`ISOLATED_METHODS`)."""
+    from ..runs.pool import run_tasks
+
+    res = run_tasks(_filter_values, [("curvature", args, {})], jobs=1)[0]
+    if res.ok:
+        return res.value
+    if res.error.startswith("MeshError: "):
+        raise MeshError(res.error[len("MeshError: "):].split("\n")[0])
+    raise MeshError(f"mesh {name}: pymeshlab's curvature filter {method!r} crashed ({res.error}); "
+                    "it ran in a separate process, so this one is unaffected; the default "
+                    f"method {DEFAULT_CURVATURE_METHOD!r} does not have this problem")
+
+
+def _filter_values(cv, cf, method, repair, name):
+    """Run the pymeshlab filter on a compact copy: (ka, kb, vertex matrix it ended with)."""
+    from .io import _exceptions, _pymeshlab
+
+    pm = _pymeshlab()
     ms = pm.MeshSet()
     ms.add_mesh(pm.Mesh(vertex_matrix=cv, face_matrix=cf))
     if repair:
@@ -104,19 +223,7 @@ def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name=
         if "manifold" in msg:
             hint = "; pass repair=True to compute curvature on a repaired copy"
         raise MeshError(f"mesh {name}: pymeshlab curvature filter failed: {msg}{hint}") from None
-    mv = ms.current_mesh().vertex_matrix()
-    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, cv)):
-        # Vertices were renumbered (repair, or a filter's clean-up): map by position.
-        ka, kb = _map_by_position(cv, mv, ka, kb, name)
-    k1 = np.zeros(v.shape[0])
-    k2 = np.zeros(v.shape[0])
-    k1[used] = np.maximum(ka, kb)
-    k2[used] = np.minimum(ka, kb)
-    bad = ~(np.isfinite(k1) & np.isfinite(k2))
-    if bad.any():
-        k1[bad] = 0.0
-        k2[bad] = 0.0
-    return k1, k2
+    return ka, kb, ms.current_mesh().vertex_matrix()
 
 
 def _map_by_position(target, source, ka, kb, name):
