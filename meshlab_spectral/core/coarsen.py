@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Coarsening", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
+__all__ = ["Coarsening", "aggregate_graph", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
 
 
 @dataclass
@@ -117,7 +117,9 @@ def heavy_edge_matching(adjacency, volume, passes=5):
     return groups.astype(np.int64)
 
 
-def _aggregate(a, groups, m):
+def aggregate_graph(a, groups, m):
+    """The quotient graph: weight between two groups = sum of the weights between
+    their nodes (``P^T A P``), zero diagonal; ``groups`` are ids 0..m-1."""
     p = sp.csr_matrix((np.ones(groups.size), (np.arange(groups.size), groups)),
                       shape=(groups.size, m))
     c = (p.T @ a @ p).tocsr()
@@ -154,7 +156,7 @@ def coarsen_graph(adjacency, volume, area, target, max_rounds=30):
         m = int(g.max()) + 1
         if m > 0.95 * m_now:  # matching stalled
             break
-        a = _aggregate(a, g, m)
+        a = aggregate_graph(a, g, m)
         vol = np.bincount(g, weights=vol, minlength=m)
         ar = np.bincount(g, weights=ar, minlength=m)
         groups = g[groups]

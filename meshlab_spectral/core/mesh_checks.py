@@ -15,7 +15,7 @@ from .dual_graph import face_adjacency
 from ..errors import MeshError
 from .shape_index import face_areas
 
-__all__ = ["MeshReport", "check_arrays", "check_mesh", "mesh_report"]
+__all__ = ["MeshCheck", "MeshReport", "check_arrays", "check_mesh", "mesh_report", "unit_scale"]
 
 
 def _first(idx, n=5):
@@ -66,6 +66,46 @@ def check_arrays(vertices, faces, name="input"):
     return v, f
 
 
+def unit_scale(vertices):
+    """A power of two bringing the largest absolute coordinate into [0.5, 1).
+
+    Geometry computed on ``vertices * unit_scale(vertices)`` cannot overflow
+    or underflow (areas of a mesh at 1e306 are inf in float64), and because
+    scaling by a power of two is exact, every scale-free quantity (the labels)
+    is bit-identical to what the original coordinates would give.
+    """
+    top = float(np.abs(vertices).max()) if np.size(vertices) else 0.0
+    if top == 0.0:
+        return 1.0
+    return float(np.ldexp(1.0, -int(np.frexp(top)[1])))
+
+
+@dataclass(frozen=True)
+class MeshCheck:
+    """A validated triangle mesh, in the units the numerical core works in.
+
+    Attributes
+    ----------
+    vertices : (n_vertices, 3) float64 array, as given.
+    faces : (n_faces, 3) int64 array
+    adjacency : FaceAdjacency
+    areas : (n_faces,) float64 array, areas of the mesh scaled by ``scale``.
+    scale : float, :func:`unit_scale` of the vertices.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    adjacency: object
+    areas: np.ndarray
+    scale: float
+
+    def matches(self, vertices, faces):
+        """Whether this check was made for these very arrays (O(n) comparison)."""
+        v, f = np.asarray(vertices), np.asarray(faces)
+        return (v.shape == self.vertices.shape and f.shape == self.faces.shape
+                and np.array_equal(f, self.faces) and np.array_equal(v, self.vertices))
+
+
 def check_mesh(vertices, faces, name="input", allow_nonmanifold=False, allow_degenerate=False):
     """Validate a triangle mesh for segmentation and return its face adjacency.
 
@@ -81,13 +121,11 @@ def check_mesh(vertices, faces, name="input", allow_nonmanifold=False, allow_deg
 
     Returns
     -------
-    vertices : (n_vertices, 3) float64 array
-    faces : (n_faces, 3) int64 array
-    adjacency : FaceAdjacency
-    areas : (n_faces,) float64 array
+    MeshCheck
     """
     v, f = check_arrays(vertices, faces, name)
-    areas = face_areas(v, f)
+    scale = unit_scale(v)
+    areas = face_areas(v * scale, f)
     total = areas.sum()
     if not allow_degenerate:
         zero = np.flatnonzero(areas <= 1e-14 * max(total, np.finfo(float).tiny))
@@ -102,7 +140,7 @@ def check_mesh(vertices, faces, name="input", allow_nonmanifold=False, allow_deg
                         f"(shared by 3+ faces; first: vertices {e[0]}-{e[1]}); pymeshlab's "
                         "curvature filter refuses such meshes; pass repair=True to repair a copy "
                         "with meshing_repair_non_manifold_edges")
-    return v, f, adj, areas
+    return MeshCheck(v, f, adj, areas, scale)
 
 
 @dataclass(frozen=True)

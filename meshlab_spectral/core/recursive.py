@@ -283,7 +283,7 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     max_score : float, stopping threshold on ``ratio * sqrt(n_leaf)`` (auto mode).
     max_segments : int, cap of the automatic mode.
     warm_start : bool, start each child's eigensolve from the parent's ``y``.
-    progress : callable(n_done, n_total), optional.
+    progress : callable(n_done, n_total), optional; ``n_total`` is None in automatic mode.
     balance : float, exponent of the generalised Cheeger ratio (1 = Cheeger).
     forced_score, forced_balance : float
         With ``n_segments`` given, a leaf whose best cut scores above
@@ -426,7 +426,7 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         del cands[chosen]
         subgraphs.pop(chosen, None)
         if progress is not None:
-            progress(len(leaves), target)
+            progress(len(leaves), n_segments)
     if n_segments is not None and len(leaves) < n_segments:
         raise ParameterError(
             f"could only make {len(leaves)} segments of the requested {n_segments} "

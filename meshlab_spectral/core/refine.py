@@ -127,3 +127,4 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
         target_label[go] = piece_label[best[go]]
         lab = target_label[piece]
     return canonical_labels(lab)
+

@@ -16,11 +16,11 @@ import scipy.sparse as sp
 
 from . import dual_graph as dg
 from . import shape_index as shp
-from .coarsen import coarsen_graph
+from .coarsen import aggregate_graph, coarsen_graph
 from ..errors import ParameterError
 from .mesh_checks import check_mesh
 from .presets import DEFAULT_PRESET, resolve_options
-from .recursive import Hierarchy, recursive_bisection
+from .recursive import Hierarchy, canonical_labels, recursive_bisection
 from .refine import merge_fragments, refine_boundaries
 
 __all__ = ["Segmentation", "segment", "smooth_face_values"]
@@ -128,7 +128,8 @@ def _check_n_segments(n_segments, n_faces):
 
 
 def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, seed=0,
-            name="input", allow_nonmanifold=False, progress=None, checked=None, **options):
+            name="input", allow_nonmanifold=False, progress=None, checked=None,
+            face_groups=None, threads=1, **options):
     """Segment a triangle mesh into parts by recursive spectral Cheeger cuts.
 
     Parameters
@@ -146,10 +147,17 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
     name : str, the mesh's name in error messages.
     allow_nonmanifold : bool, accept non-manifold edges (they link no faces).
     progress : callable(n_done, n_total), optional.
-    checked : tuple, optional
-        What :func:`meshlab_spectral.mesh_checks.check_mesh` returned for these
-        very arrays (vertices, faces, adjacency, areas), so a caller that had to
-        validate first does not pay for it twice.
+    checked : MeshCheck, optional
+        What :func:`meshlab_spectral.core.mesh_checks.check_mesh` returned for
+        these very arrays (verified), so a caller that had to validate first
+        does not pay for it twice.
+    face_groups : (n_faces,) int array, optional
+        Faces that must share a label (the triangles of one input polygon):
+        each group takes the label covering most of its area.
+    threads : int or None
+        BLAS/OpenMP threads during the call (restored afterwards); None leaves
+        the caller's setting. 1 is the fastest for these small dense and sparse
+        solves, and does not slow down 10x or more on a busy machine.
     **options : overrides of the preset's values (see ``OPTION_DOCS``).
 
     Returns
@@ -157,10 +165,27 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
     Segmentation
     """
     params = resolve_options(preset, options)
+    if threads is None:
+        return _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name,
+                        allow_nonmanifold, progress, checked, face_groups)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=int(threads)):
+        return _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name,
+                        allow_nonmanifold, progress, checked, face_groups)
+
+
+def _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name, allow_nonmanifold,
+             progress, checked, face_groups):
     watch = _Stopwatch()
     if checked is None:
         checked = check_mesh(vertices, faces, name, allow_nonmanifold=allow_nonmanifold)
-    v, f, adj, areas = checked
+    elif not checked.matches(vertices, faces):
+        raise ParameterError(f"mesh {name}: checked= was made for other arrays")
+    f, adj, areas, unit = checked.faces, checked.adjacency, checked.areas, checked.scale
+    # Work on the mesh scaled by a power of two (exact; see unit_scale): lengths
+    # and areas cannot overflow, and every result is independent of the scale.
+    v = checked.vertices * unit
     n_faces = f.shape[0]
     n_segments = _check_n_segments(n_segments, n_faces)
     k1 = np.asarray(k1, np.float64)
@@ -172,7 +197,8 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
         raise ParameterError(f"mesh {name}: curvature arrays contain NaN or inf")
     watch.lap("checks")
 
-    k1, k2 = shp.sort_principal_curvatures(k1, k2)
+    # Curvatures (1 / length) in the units of the scaled mesh.
+    k1, k2 = shp.sort_principal_curvatures(k1 / unit, k2 / unit)
     fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
     if params["curvature_smoothing"]:
         fk = smooth_face_values(np.stack([fk1, fk2], axis=1), adj, areas,
@@ -199,12 +225,35 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
 
     min_faces = max(int(params["min_faces"]),
                     int(np.ceil(params["min_fraction"] * n_faces)), 1)
-    graph, g_area, g_volume, node_faces, coarse = a, areas, volume, None, None
-    if params["coarsen"] and n_faces > params["coarsen_above"]:
-        vol = np.asarray(a.sum(axis=1)).ravel() if volume is None else volume
-        coarse = coarsen_graph(a, vol, areas, int(params["coarsen"]))
+    if n_segments is not None:
+        # A requested count must stay reachable: parts may get as small as a
+        # quarter of the average part.
+        min_faces = max(1, min(min_faces, n_faces // (4 * n_segments)))
+    # Polygons of the input are atomic: the recursion and the clean-up run on the
+    # quotient graph whose nodes are the face groups (weights and volumes summed,
+    # exactly as in coarsening), and labels are projected back to faces.
+    base, base_area, base_volume, base_faces, groups = a, areas, volume, None, None
+    if face_groups is not None:
+        groups = np.asarray(face_groups, np.int64)
+        if groups.shape != (n_faces,):
+            raise ParameterError(f"mesh {name}: face_groups has shape {groups.shape}, expected "
+                                 f"({n_faces},)")
+        groups = np.unique(groups, return_inverse=True)[1].ravel()
+        m = int(groups.max()) + 1
+        face_volume = np.asarray(a.sum(axis=1)).ravel() if volume is None else volume
+        base = aggregate_graph(a, groups, m)
+        base_area = np.bincount(groups, weights=areas, minlength=m)
+        base_volume = np.bincount(groups, weights=face_volume, minlength=m)
+        base_faces = np.bincount(groups, minlength=m)
+    graph, g_area, g_volume, node_faces, coarse = base, base_area, base_volume, base_faces, None
+    # Coarsen only when every requested part can still hold many aggregates.
+    if params["coarsen"] and n_faces > params["coarsen_above"] \
+            and (n_segments is None or n_segments * 10 <= params["coarsen"]):
+        vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
+        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]))
         graph, g_area, g_volume = coarse.adjacency, coarse.area, coarse.volume
-        node_faces = np.bincount(coarse.groups, minlength=graph.shape[0])
+        node_faces = np.bincount(coarse.groups, weights=base_faces,
+                                 minlength=graph.shape[0]).astype(np.int64)
     watch.lap("coarsen")
     hier = recursive_bisection(
         graph, n_segments, area=g_area, volume=g_volume, split_order=params["split_order"],
@@ -217,30 +266,35 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
-    post = _Postprocess(a, areas, int(params["refine_rounds"]),
+    post = _Postprocess(base, base_area, int(params["refine_rounds"]),
                         float(params["min_fragment_fraction"]) if n_segments is None else 0.0,
                         enabled=bool(params["refine_rounds"]) or coarse is not None
-                        or params["min_fragment_fraction"] > 0)
+                        or params["min_fragment_fraction"] > 0, project=groups)
     labels = post(hier.labels())
     watch.lap("refine")
     # The eigensolves are part of "cuts"; report them as their own stage.
     for into, spent in ((watch.wall, hier.solve_seconds[0]), (watch.cpu, hier.solve_seconds[1])):
         into["eigen"] = spent
         into["cuts"] = max(into["cuts"] - spent, 0.0)
-    return Segmentation(labels=labels, shape_index=si, curvedness=curv, flat=flat,
+    return Segmentation(labels=labels, shape_index=si, curvedness=curv * unit, flat=flat,
                         hierarchy=hier, preset=preset, params=params, timings=watch.wall,
                         cpu_timings=watch.cpu, postprocess=post)
 
 
 class _Postprocess:
-    """Boundary refinement + fragment merging applied to every level read off."""
+    """Boundary refinement + fragment merging applied to every level read off, on the
+    graph the recursion ran on (faces, or polygons); ``project`` maps its nodes to faces."""
 
-    def __init__(self, adjacency, areas, rounds, min_fraction, enabled):
+    def __init__(self, adjacency, areas, rounds, min_fraction, enabled, project=None):
         self.adjacency, self.areas = adjacency, areas
         self.rounds, self.min_fraction, self.enabled = rounds, min_fraction, enabled
+        self.project = project
 
     def __call__(self, labels):
-        if not self.enabled:
-            return labels
-        lab = refine_boundaries(self.adjacency, labels, self.rounds) if self.rounds else labels
-        return merge_fragments(self.adjacency, lab, self.areas, self.min_fraction)
+        lab = labels
+        if self.enabled:
+            lab = refine_boundaries(self.adjacency, lab, self.rounds) if self.rounds else lab
+            lab = merge_fragments(self.adjacency, lab, self.areas, self.min_fraction)
+        if self.project is not None:
+            lab = canonical_labels(np.asarray(lab)[self.project])
+        return lab
