@@ -43,25 +43,26 @@ __all__ = [
 ]
 
 
-def _resolve_source(source):
-    """(MeshSet, name) for a MeshSet, a Mesh or a path."""
+def _resolve_source(source, name=None):
+    """(MeshSet, name for messages) for a MeshSet, a Mesh or a path."""
     pm = _pymeshlab()
     if isinstance(source, pm.MeshSet):
         if source.mesh_number() == 0:
             raise MeshError("MeshSet is empty: load a mesh first")
-        return source, f"mesh id {source.current_mesh_id()}"
+        label = source.current_mesh().label()
+        return source, name or label or f"mesh id {source.current_mesh_id()}"
     if isinstance(source, pm.Mesh):
         ms = pm.MeshSet()
         ms.add_mesh(source)
-        return ms, "input mesh"
+        return ms, name or source.label() or "input mesh"
     if isinstance(source, (str, os.PathLike)):
-        return load_meshset(source), os.fspath(source)
+        return load_meshset(source), name or os.fspath(source)
     raise TypeError(f"expected a pymeshlab.MeshSet, pymeshlab.Mesh or a path, got {type(source).__name__}")
 
 
 def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
                     curvature_method=DEFAULT_CURVATURE_METHOD, repair=False, seed=0,
-                    progress=None, **options):
+                    progress=None, face_groups=None, name=None, threads=1, **options):
     """Segment the current mesh of a MeshSet (or a Mesh, or a file) without changing it.
 
     Parameters
@@ -73,6 +74,10 @@ def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
     repair : bool, tolerate non-manifold edges (see :func:`principal_curvatures`).
     seed : int
     progress : callable(n_done, n_total), optional.
+    face_groups : (n_faces,) int array, optional; faces that share a label (the
+        triangles of one input polygon, :attr:`LoadedMesh.face_of_triangle`).
+    name : str, the mesh's name in messages (default: its file name or label).
+    threads : int or None, BLAS threads during the call (see :func:`segment`).
     **options : preset overrides.
 
     Returns
@@ -81,7 +86,7 @@ def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
     """
     import time
 
-    ms, name = _resolve_source(source)
+    ms, name = _resolve_source(source, name)
     v, f = mesh_arrays(ms.current_mesh(), name)
     # Full checks before any filter: pymeshlab's curvature filter aborts the
     # process (double free) on zero-area faces and refuses non-manifold edges.
@@ -92,7 +97,8 @@ def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
     k1, k2 = principal_curvatures(v, f, curvature_method, name=name, repair=repair)
     t_curv, c_curv = time.perf_counter() - t, time.process_time() - c
     seg = segment(v, f, k1, k2, n_segments=n_segments, preset=preset, seed=seed, name=name,
-                  allow_nonmanifold=repair, progress=progress, checked=checked, **options)
+                  allow_nonmanifold=repair, progress=progress, checked=checked,
+                  face_groups=face_groups, threads=threads, **options)
     seg.timings = {"curvature": t_curv, **seg.timings}
     seg.cpu_timings = {"curvature": c_curv, **seg.cpu_timings}
     seg.timings["checks"] += t_chk
@@ -129,14 +135,38 @@ def palette(n):
     return np.concatenate([_BASE_COLORS, np.round(rgb * 255).astype(np.uint8)])
 
 
-def _lookup_expression(var, values):
-    """muparser expression mapping integer ``var`` 0..n-1 to ``values`` (balanced ternaries)."""
+def _lookup_expression(var, values, offset=0):
+    """muparser expression mapping integer ``var`` offset..offset+n-1 to ``values``
+    (balanced ternaries)."""
     def build(lo, hi):
         if hi - lo == 1:
             return str(int(values[lo]))
         mid = (lo + hi) // 2
-        return f"(({var}<{mid})?{build(lo, mid)}:{build(mid, hi)})"
+        return f"(({var}<{mid + offset})?{build(lo, mid)}:{build(mid, hi)})"
     return build(0, len(values))
+
+
+#: Labels per colour pass: muparser rejects expressions beyond about 20,000
+#: characters ("Caught an unknown exception!" at 1,023 labels in one pass).
+COLOR_CHUNK = 512
+
+
+def _color_faces(ms, label_attribute, colors):
+    """Face colour ``colors[label]`` on the current mesh, COLOR_CHUNK labels per pass.
+
+    Each later pass keeps the colour of faces outside its label range (``fr``,
+    ``fg``, ``fb`` are the face's current colour), so the user's selection is
+    never needed.
+    """
+    for lo in range(0, colors.shape[0], COLOR_CHUNK):
+        chunk = colors[lo:lo + COLOR_CHUNK]
+        hi = lo + chunk.shape[0]
+        expr = []
+        for c, keep in enumerate(("fr", "fg", "fb")):
+            lookup = _lookup_expression(label_attribute, chunk[:, c], offset=lo)
+            expr.append(lookup if lo == 0 and hi == colors.shape[0] else
+                        f"(({label_attribute}>={lo})&&({label_attribute}<{hi}))?{lookup}:{keep}")
+        ms.compute_color_by_function_per_face(r=expr[0], g=expr[1], b=expr[2], a="255")
 
 
 def _has_face_attribute(mesh, name):
@@ -177,7 +207,8 @@ class ApplyResult:
 
 def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
           color=True, quality=True, split_layers=False, curvature_method=DEFAULT_CURVATURE_METHOD,
-          repair=False, seed=0, progress=None, **options):
+          repair=False, seed=0, progress=None, face_groups=None, name=None, threads=1,
+          **options):
     """Segment the current mesh of ``ms`` and write the result back into it.
 
     Writes face quality = segment id (if ``quality``), face colour from
@@ -188,8 +219,8 @@ def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
     Parameters
     ----------
     ms : pymeshlab.MeshSet, not empty.
-    n_segments, preset, curvature_method, repair, seed, progress, **options :
-        see :func:`segment_meshset`.
+    n_segments, preset, curvature_method, repair, seed, progress, face_groups, name, threads,
+    **options : see :func:`segment_meshset`.
     attribute : str, base name of the custom attributes.
     color, quality : bool, what to write besides the custom attributes.
     split_layers : bool
@@ -209,7 +240,8 @@ def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
         raise ParameterError(f"attribute name {attribute!r} must be a muparser identifier "
                              "(letters, digits, underscore; not starting with a digit)")
     seg = segment_meshset(ms, n_segments, preset, curvature_method=curvature_method,
-                          repair=repair, seed=seed, progress=progress, **options)
+                          repair=repair, seed=seed, progress=progress, face_groups=face_groups,
+                          name=name, threads=threads, **options)
     mesh_id = ms.current_mesh_id()
     m = ms.current_mesh()
     base = free_attribute_base(m, attribute)
@@ -221,10 +253,8 @@ def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
     m.add_face_custom_scalar_attribute(seg.curvedness, names["curvedness"])
     if quality:
         ms.compute_scalar_by_function_per_face(q=names["label"])
-    colors = palette(seg.n_segments)
     if color:
-        r, g, b = (_lookup_expression(names["label"], colors[:, c]) for c in range(3))
-        ms.compute_color_by_function_per_face(r=r, g=g, b=b, a="255")
+        _color_faces(ms, names["label"], palette(seg.n_segments))
     layer_ids = []
     if split_layers:
         layer_ids = _add_segment_layers(ms, seg.labels)
