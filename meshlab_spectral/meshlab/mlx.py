@@ -35,6 +35,7 @@ output file's folder).
 from __future__ import annotations
 
 import difflib
+import keyword
 import os
 import re
 import tempfile
@@ -94,10 +95,20 @@ class Step:
 
 @dataclass
 class FilterScript:
-    """A parsed and validated script."""
+    """A parsed and validated script.
+
+    Attributes
+    ----------
+    path : str
+    steps : list of Step
+    base_dir : str, where relative names resolve and the script may write.
+    overwrite : bool, whether it may replace existing files.
+    """
 
     path: str
     steps: list
+    base_dir: str = ""
+    overwrite: bool = False
 
 
 def _python_name(gui_name):
@@ -128,14 +139,23 @@ def _native_tables():
     return _NATIVE
 
 
-def _native_params(name):
+def _native_defaults(name):
+    """pymeshlab's parameter names and default values of a native filter ({} if unknown)."""
     t = _native_tables()
     if name not in t["params"]:
         try:
-            t["params"][name] = set(t["probe"].filter_parameter_values(name))
+            with _quiet_stdout():  # some filters print while listing their parameters
+                t["params"][name] = dict(t["probe"].filter_parameter_values(name))
         except Exception:  # some filters need several meshes or rasters to list parameters
             t["params"][name] = None
-    return t["params"][name]
+    return t["params"][name] or {}
+
+
+def _native_params(name):
+    """Set of pymeshlab parameter names of a native filter, or None if it cannot be listed."""
+    _native_defaults(name)
+    params = _native_tables()["params"][name]
+    return None if params is None else set(params)
 
 
 def _resolve_native(gui_name):
@@ -237,13 +257,136 @@ def _serialize(step):
     return "\n".join(parts)
 
 
-def load_script(path, base_dir=None):
+def _python_param(name, valid):
+    """pymeshlab's keyword for an MLX parameter name, as MeshLab writes it
+    (``stepSmoothNum`` -> ``stepsmoothnum``; ``lambda`` -> ``lambda_``, a Python keyword)."""
+    low = name.lower()
+    if valid is None or low in valid:
+        return low
+    if keyword.iskeyword(low) and low + "_" in valid:
+        return low + "_"
+    return None
+
+
+def _rich_type_of(value):
+    """The MLX type MeshLab would write for a pymeshlab parameter's default value."""
+    if isinstance(value, bool):
+        return "RichBool"
+    if isinstance(value, int):
+        return "RichInt"
+    if isinstance(value, float):
+        return "RichFloat"
+    if isinstance(value, str):
+        return "RichString or RichEnum"
+    return {"PercentageValue": "RichAbsPerc", "PureValue": "RichFloat",
+            "Color": "RichColor"}.get(type(value).__name__, "the filter's own type")
+
+
+class WriteRules:
+    """Where a script may write: inside ``base_dir`` (after resolving symlinks),
+    into a folder that exists, never twice to one file, and over an existing
+    file only with ``overwrite``."""
+
+    def __init__(self, base_dir, overwrite=False):
+        self.base = os.path.realpath(base_dir)
+        self.overwrite = overwrite
+        self.claimed = {}
+
+    def check(self, path, where):
+        """The absolute path to write, or raise ScriptError saying why not."""
+        target = path if os.path.isabs(path) else os.path.join(self.base, path)
+        folder = os.path.realpath(os.path.dirname(os.path.abspath(target)))
+        real = os.path.join(folder, os.path.basename(target))
+        if os.path.commonpath([real, self.base]) != self.base:
+            raise ScriptError(f"{where}: {path!r} is outside the output folder {self.base}; "
+                              "scripts may write only inside OUT's folder")
+        if not os.path.isdir(folder):
+            raise ScriptError(f"{where}: folder {folder} does not exist (scripts do not create "
+                              "folders)")
+        if os.path.islink(real) or os.path.isdir(real):
+            raise ScriptError(f"{where}: {real} is a link or a folder, not a file to write")
+        if os.path.exists(real) and not self.overwrite:
+            raise ScriptError(f"{where}: {real} exists; pass --overwrite (overwrite=True) to "
+                              "let the script replace it")
+        if real in self.claimed:
+            raise ScriptError(f"{where}: {real} is also written by {self.claimed[real]}")
+        self.claimed[real] = where
+        return real
+
+
+_PATTERN_KEY = re.compile(r"\{([^{}]*)\}")
+PATTERN_KEYS = ("i", "stem")
+
+
+def check_pattern(pattern):
+    """``Pattern`` of "Save Segment Layers": only ``{i}`` and ``{stem}`` (no format specs)."""
+    keys = _PATTERN_KEY.findall(pattern)
+    bad = [k for k in keys if k not in PATTERN_KEYS]
+    if bad or pattern.replace("{i}", "").replace("{stem}", "").count("{") \
+            or pattern.replace("{i}", "").replace("{stem}", "").count("}"):
+        raise ValueError(f"only {{i}} and {{stem}} may appear in braces, got {pattern!r}")
+    if "{i}" not in pattern:
+        raise ValueError(f"needs {{i}} (each segment's file must differ), got {pattern!r}")
+    if os.sep in pattern or (os.altsep and os.altsep in pattern):
+        raise ValueError(f"must be a file name, not a path, got {pattern!r}")
+    return pattern
+
+
+def fill_pattern(pattern, i, stem):
+    """The file name of segment ``i``: plain substitution, no format mini-language."""
+    safe = re.sub(r"[^\w.-]", "_", os.path.basename(stem)) or "mesh"
+    return pattern.replace("{i}", str(int(i))).replace("{stem}", safe)
+
+
+def _check_segment_step(step, errors):
+    """Values of a segmentation step, checked as the run will use them."""
+    from ..core.presets import PRESETS, resolve_options
+    from .curvature import resolve_curvature_method
+
+    spec = PACKAGE_FILTERS[SEGMENT_FILTER]
+    where = f"line {step.line}: filter {step.name!r}"
+    try:
+        p = {k: _value(a, spec[k][0]) for k, a in step.params.items() if "value" in a}
+    except (ValueError, KeyError):
+        return  # reported by the type check
+    if p.get("Segments", 0) < 0:
+        errors.append(f"{where}: Segments must be >= 0 (0 = automatic), got {p['Segments']}")
+    preset = p.get("Preset") or None
+    if preset is not None and preset not in PRESETS:
+        errors.append(f"{where}: unknown Preset {preset!r}; choose one of {sorted(PRESETS)}")
+        return
+    if p.get("CurvatureMethod"):
+        try:
+            resolve_curvature_method(p["CurvatureMethod"])
+        except ParameterError as exc:
+            errors.append(f"{where}: {exc}")
+    attr = p.get("Attribute", "segment")
+    if not _IDENT.match(str(attr)):
+        errors.append(f"{where}: Attribute {attr!r} must be a muparser identifier (letters, "
+                      "digits, underscore; not starting with a digit)")
+    try:
+        resolve_options(preset or "default", {k: v for k, v in p.items() if k in OPTION_DOCS})
+    except ParameterError as exc:
+        errors.append(f"{where}: {exc}")
+
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def load_script(path, base_dir=None, overwrite=False):
     """Read and validate an MLX script; nothing is executed.
+
+    Everything the run will need is checked here: filter names, parameter
+    names (native ones as MeshLab writes them), value types, the values of
+    the package's filters, input files, and every file the script will write
+    (see :class:`WriteRules`).
 
     Parameters
     ----------
     path : str, the ``.mlx`` file.
-    base_dir : str, folder for relative file names (default: the script's folder).
+    base_dir : str, folder for relative file names and the only place the
+        script may write (default: the script's folder).
+    overwrite : bool, let the script replace existing files.
 
     Returns
     -------
@@ -258,24 +401,13 @@ def load_script(path, base_dir=None):
         raise ScriptError(f"{path}: no such script file")
     with open(path, encoding="utf-8", errors="replace") as fh:
         text = fh.read()
-    base_dir = base_dir or os.path.dirname(os.path.abspath(path))
+    base_dir = os.path.abspath(base_dir or os.path.dirname(os.path.abspath(path)))
     steps = parse_script(text, path)
     errors = []
+    rules = WriteRules(base_dir, overwrite)
     for step in steps:
         if step.name in PACKAGE_FILTERS:
-            spec = PACKAGE_FILTERS[step.name]
-            for pname, attrs in step.params.items():
-                if pname not in spec:
-                    close = difflib.get_close_matches(pname, spec, n=3)
-                    errors.append(f"line {attrs['line']}: filter {step.name!r} has no parameter "
-                                  f"{pname!r}" + (f" (did you mean {', '.join(close)}?)" if close else "")
-                                  + f"; valid: {', '.join(spec)}")
-                    continue
-                _check_value(step, pname, attrs, spec[pname][0] or attrs.get("type", "RichString"),
-                             base_dir, errors)
-            for req in _REQUIRED.get(step.name, ()):
-                if req not in step.params:
-                    errors.append(f"line {step.line}: filter {step.name!r} needs parameter {req!r}")
+            _check_package_step(step, base_dir, rules, errors)
             continue
         native = _resolve_native(step.name)
         if native is None:
@@ -290,17 +422,62 @@ def load_script(path, base_dir=None):
         step.native = native
         valid = _native_params(native)
         for pname, attrs in step.params.items():
-            if valid is not None and pname.lower() not in valid:
+            py = _python_param(pname, valid)
+            if py is None:
                 close = difflib.get_close_matches(pname.lower(), sorted(valid), n=3)
                 errors.append(f"line {attrs['line']}: filter {step.name!r} has no parameter "
                               f"{pname!r}" + (f" (did you mean {', '.join(close)}?)" if close else "")
                               + f"; valid: {', '.join(sorted(valid)) or 'none'}")
                 continue
-            _check_value(step, pname, attrs, attrs.get("type", "RichString"), base_dir, errors)
+            if not attrs.get("type"):
+                default = _native_defaults(native).get(py)
+                errors.append(f"line {attrs['line']}: filter {step.name!r} parameter {pname!r} "
+                              f"has no type attribute (pymeshlab would silently ignore its value); "
+                              f"add type=\"{_rich_type_of(default)}\" as MeshLab writes it")
+                continue
+            _check_value(step, pname, attrs, attrs["type"], base_dir, errors)
+            # pymeshlab would resolve relative names against the working directory:
+            # give it the absolute path the rules checked.
+            if attrs["type"] == "RichSaveFile" and attrs.get("value"):
+                try:
+                    attrs["value"] = rules.check(attrs["value"], f"line {attrs['line']}")
+                except ScriptError as exc:
+                    errors.append(str(exc))
+            elif attrs["type"] == "RichFileOpen" and attrs.get("value"):
+                attrs["value"] = _resolve(attrs["value"], base_dir)
         step.xml = _serialize(step)
     if errors:
         raise ScriptError(f"{path}: {len(errors)} problem(s), nothing was run:\n  " + "\n  ".join(errors))
-    return FilterScript(path, steps)
+    return FilterScript(path, steps, base_dir, overwrite)
+
+
+def _check_package_step(step, base_dir, rules, errors):
+    spec = PACKAGE_FILTERS[step.name]
+    for pname, attrs in step.params.items():
+        if pname not in spec:
+            close = difflib.get_close_matches(pname, spec, n=3)
+            errors.append(f"line {attrs['line']}: filter {step.name!r} has no parameter "
+                          f"{pname!r}" + (f" (did you mean {', '.join(close)}?)" if close else "")
+                          + f"; valid: {', '.join(spec)}")
+            continue
+        _check_value(step, pname, attrs, spec[pname][0] or attrs.get("type", "RichString"),
+                     base_dir, errors)
+    for req in _REQUIRED.get(step.name, ()):
+        if req not in step.params:
+            errors.append(f"line {step.line}: filter {step.name!r} needs parameter {req!r}")
+    if step.name == SEGMENT_FILTER:
+        _check_segment_step(step, errors)
+    elif "FileName" in step.params and step.params["FileName"].get("value"):
+        try:
+            rules.check(step.params["FileName"]["value"], f"line {step.line}: {step.name!r}")
+        except ScriptError as exc:
+            errors.append(str(exc))
+    elif step.name == "Save Segment Layers":
+        pattern = step.params.get("Pattern", {}).get("value", PACKAGE_FILTERS[step.name]["Pattern"][1])
+        try:
+            check_pattern(pattern)
+        except ValueError as exc:
+            errors.append(f"line {step.line}: {step.name!r} Pattern {exc}")
 
 
 def _value(attrs, ptype):
@@ -347,15 +524,18 @@ def _resolve(path, base_dir):
     return path if os.path.isabs(path) else os.path.join(base_dir, path)
 
 
-def run_script(script, ms, base_dir=None, progress=None):
+def run_script(script, ms, base_dir=None, progress=None, overwrite=None, threads=1):
     """Execute a validated script on ``ms``.
 
     Parameters
     ----------
     script : FilterScript (from :func:`load_script`) or a path.
     ms : pymeshlab.MeshSet, must hold at least one mesh.
-    base_dir : str, folder for relative output names (default: the script's folder).
+    base_dir : str, folder for relative output names and the only place the
+        script may write (default: the script's ``base_dir``).
     progress : callable(done, total), optional.
+    overwrite : bool, let save steps replace files (default: as validated).
+    threads : int or None, BLAS threads during segmentation steps.
 
     Returns
     -------
@@ -363,62 +543,44 @@ def run_script(script, ms, base_dir=None, progress=None):
 
     Raises
     ------
-    ScriptError naming the line of a filter that failed while running.
+    ScriptError naming the line of a filter that failed while running;
+    MeshError when the mesh cannot be segmented (the script itself is fine).
     """
+    from ..errors import MeshError
     from . import fileio
-    from .filter import apply, save_meshset
+    from .filter import apply
+    from .io import save_meshset
 
     if not isinstance(script, FilterScript):
-        script = load_script(script, base_dir)
-    base_dir = base_dir or os.path.dirname(os.path.abspath(script.path))
+        script = load_script(script, base_dir, bool(overwrite))
+    base_dir = os.path.abspath(base_dir or script.base_dir)
+    overwrite = script.overwrite if overwrite is None else overwrite
+    if base_dir != script.base_dir or overwrite != script.overwrite:
+        script = load_script(script.path, base_dir, overwrite)  # the write rules of this run
     if ms.mesh_number() == 0:
         raise ScriptError(f"{script.path}: the MeshSet is empty; load a mesh before running a "
                           "script (pymeshlab's apply_filter_script would crash)")
+    rules = WriteRules(base_dir, overwrite)
     outputs = []
     last = None
     for i, step in enumerate(script.steps):
         where = f"{script.path} line {step.line}: filter {step.name!r}"
         try:
             if step.native:
-                fd, tmp = tempfile.mkstemp(suffix=".mlx")
-                os.close(fd)
-                try:
-                    with open(tmp, "w") as fh:
-                        fh.write("<!DOCTYPE FilterScript>\n<FilterScript>\n" + step.xml + "\n</FilterScript>\n")
-                    with _quiet_stdout():  # pymeshlab prints each filter it reads
-                        ms.clear_filter_script()
-                        ms.load_filter_script(tmp)
-                        ms.apply_filter_script()
-                finally:
-                    os.remove(tmp)
+                _run_native(ms, step)
                 outputs.append(None)
             elif step.name == SEGMENT_FILTER:
-                spec = PACKAGE_FILTERS[SEGMENT_FILTER]
-                p = {k: _value(a, spec[k][0]) for k, a in step.params.items()}
-                kw = {}
-                for k in list(p):
-                    if k in OPTION_DOCS:
-                        kw[k] = p.pop(k)
-                k = p.get("Segments", 0)
-                extra = {}
-                if p.get("Preset"):
-                    extra["preset"] = p["Preset"]
-                if p.get("CurvatureMethod"):
-                    extra["curvature_method"] = p["CurvatureMethod"]
-                last = apply(ms, n_segments=k or None, attribute=p.get("Attribute", "segment"),
-                             split_layers=p.get("SplitLayers", False), color=p.get("Color", True),
-                             quality=p.get("Quality", True), repair=p.get("Repair", False),
-                             seed=p.get("Seed", 0), **extra, **kw)
+                last = apply(ms, **_segment_arguments(step), threads=threads)
                 outputs.append(last)
             elif step.name == "Save Segmentation Labels":
                 if last is None:
                     raise ScriptError("no segmentation before it in the script")
-                out = _resolve(step.params["FileName"]["value"], base_dir)
-                fileio.write_seg(last.segmentation.labels, out)
+                out = rules.check(step.params["FileName"]["value"], f"line {step.line}")
+                fileio.write_seg(last.segmentation.labels, out, overwrite=overwrite)
                 outputs.append(out)
             elif step.name == "Save Current Mesh":
-                out = _resolve(step.params["FileName"]["value"], base_dir)
-                save_meshset(ms, out)
+                out = rules.check(step.params["FileName"]["value"], f"line {step.line}")
+                save_meshset(ms, out, overwrite=overwrite)
                 outputs.append(out)
             elif step.name == "Save Segment Layers":
                 if last is None or not last.layer_ids:
@@ -426,17 +588,22 @@ def run_script(script, ms, base_dir=None, progress=None):
                 pattern = step.params.get("Pattern", {}).get("value", "{stem}_part{i}.ply")
                 current = ms.current_mesh_id()
                 stem = os.path.splitext(ms.current_mesh().label() or "mesh")[0]
-                saved = []
-                for seg_id, layer in enumerate(last.layer_ids):
-                    ms.set_current_mesh(layer)
-                    out = _resolve(pattern.format(i=seg_id, stem=stem), base_dir)
-                    save_meshset(ms, out)
-                    saved.append(out)
-                ms.set_current_mesh(current)
-                outputs.append(saved)
+                names = [rules.check(fill_pattern(pattern, k, stem), f"line {step.line}")
+                         for k in range(len(last.layer_ids))]
+                try:
+                    for layer, out in zip(last.layer_ids, names):
+                        ms.set_current_mesh(layer)
+                        save_meshset(ms, out, overwrite=overwrite)
+                finally:
+                    ms.set_current_mesh(current)
+                outputs.append(names)
         except ScriptError as exc:
             raise ScriptError(f"{where}: {exc}") from None
-        except (ParameterError, ValueError) as exc:
+        except FileExistsError as exc:
+            raise ScriptError(f"{where}: {exc}") from None
+        except MeshError as exc:
+            raise MeshError(f"{where}: {exc}") from None
+        except ParameterError as exc:
             raise ScriptError(f"{where}: {exc}") from None
         except Exception as exc:  # pymeshlab's exceptions do not share a base class
             msg = str(exc).strip().replace("\n", " ")
@@ -444,6 +611,38 @@ def run_script(script, ms, base_dir=None, progress=None):
         if progress is not None:
             progress(i + 1, len(script.steps))
     return outputs
+
+
+def _run_native(ms, step):
+    """One native filter through pymeshlab's own script machinery (MeshLab's XML syntax)."""
+    fd, tmp = tempfile.mkstemp(suffix=".mlx")
+    os.close(fd)
+    try:
+        with open(tmp, "w") as fh:
+            fh.write("<!DOCTYPE FilterScript>\n<FilterScript>\n" + step.xml + "\n</FilterScript>\n")
+        with _quiet_stdout():  # pymeshlab prints each filter it reads
+            ms.clear_filter_script()
+            ms.load_filter_script(tmp)
+            ms.apply_filter_script()
+    finally:
+        os.remove(tmp)
+
+
+def _segment_arguments(step):
+    """Keyword arguments of :func:`~.filter.apply` for a segmentation step."""
+    from .curvature import resolve_curvature_method
+
+    spec = PACKAGE_FILTERS[SEGMENT_FILTER]
+    p = {k: _value(a, spec[k][0]) for k, a in step.params.items()}
+    kw = {k: p.pop(k) for k in list(p) if k in OPTION_DOCS}
+    if p.get("Preset"):
+        kw["preset"] = p["Preset"]
+    if p.get("CurvatureMethod"):
+        kw["curvature_method"] = resolve_curvature_method(p["CurvatureMethod"])
+    return dict(n_segments=p.get("Segments", 0) or None, attribute=p.get("Attribute", "segment"),
+                split_layers=p.get("SplitLayers", False), color=p.get("Color", True),
+                quality=p.get("Quality", True), repair=p.get("Repair", False),
+                seed=p.get("Seed", 0), **kw)
 
 
 def segment_filter_xml(n_segments=None, preset=None, **params):
