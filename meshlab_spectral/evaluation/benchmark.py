@@ -20,15 +20,17 @@ import csv
 import glob
 import json
 import os
+import re
 import sys
 import tarfile
 import time
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..meshlab import fileio
-from .metrics import METRICS, MeshEvaluator, npri_from_terms, same_segment_fraction
 from ..runs.pool import peak_rss_mb, reset_peak_rss, run_tasks
+from .metrics import METRICS, MeshEvaluator, npri_from_terms, same_segment_fraction
 
 __all__ = ["resolve_data", "read_table", "benchmark_model", "run_benchmark", "summarize",
            "write_report", "REFERENCE_ROWS"]
@@ -41,13 +43,30 @@ def _find_table(folder):
     return found[0] if found else None
 
 
-def resolve_data(path, cache_dir):
+_DATA_HINT = ("the Princeton Segmentation Benchmark (https://segeval.cs.princeton.edu/), "
+              "a folder with off/ and seg/Benchmark/ or a tar(.xz) of one; in this project's "
+              "workspace the development half is ../shared/psb/psb-dev.tar.xz")
+
+
+def _wanted_member(name, ids):
+    """Whether an archive member belongs to one of the model ids (off/ or seg/Benchmark/)."""
+    parts = name.replace("\\", "/").split("/")
+    for i, part in enumerate(parts):
+        if part == "off" and i + 1 < len(parts):
+            return os.path.splitext(parts[i + 1])[0] in ids
+        if part == "Benchmark" and i + 1 < len(parts):
+            return parts[i + 1] in ids
+    return False
+
+
+def resolve_data(path, cache_dir, ids=None):
     """The benchmark folder and its table for a folder or an archive.
 
     Parameters
     ----------
     path : str, folder holding ``off/`` and ``seg/``, or a tar archive of them.
     cache_dir : str, where an archive is unpacked (reused when already there).
+    ids : iterable of str, optional; unpack only these models' files.
 
     Returns
     -------
@@ -57,16 +76,25 @@ def resolve_data(path, cache_dir):
     if os.path.isdir(path):
         table = _find_table(path) or _find_table(os.path.dirname(path))
         return path, table
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"--data {path}: no such file or folder; it should be {_DATA_HINT}")
     if not os.path.isfile(path) or not tarfile.is_tarfile(path):
-        raise FileNotFoundError(f"--data {path}: neither a folder nor a tar archive")
+        raise FileNotFoundError(f"--data {path}: neither a folder nor a tar archive; it should be "
+                                f"{_DATA_HINT}")
     table = _find_table(os.path.dirname(path))
     target = os.path.join(cache_dir, os.path.basename(path).split(".tar")[0])
     marker = os.path.join(target, ".unpacked")
     if not os.path.exists(marker):
         os.makedirs(target, exist_ok=True)
         with tarfile.open(path) as tf:
-            tf.extractall(target, filter="data")
-        open(marker, "w").close()
+            if ids is None:
+                tf.extractall(target, filter="data")
+                open(marker, "w").close()
+            else:
+                wanted = {str(i) for i in ids}
+                members = [m for m in tf.getmembers() if _wanted_member(m.name, wanted)
+                           or m.name.endswith(".tsv")]
+                tf.extractall(target, members=members, filter="data")
     inner = target
     if not os.path.isdir(os.path.join(inner, "off")):
         subs = [d for d in glob.glob(os.path.join(target, "*")) if os.path.isdir(os.path.join(d, "off"))]
@@ -75,13 +103,27 @@ def resolve_data(path, cache_dir):
     return inner, table or _find_table(inner)
 
 
+_ID = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*$")
+
+
 def read_table(table_path):
     """Rows ``(id, category, k)`` of an ``nseg_*.tsv`` table."""
     if table_path is None or not os.path.exists(table_path):
         raise FileNotFoundError("no nseg_*.tsv table found beside the data; pass --table")
     with open(table_path) as fh:
         rows = list(csv.DictReader(fh, delimiter="\t"))
-    return [(r["id"], r["category"], int(r["k"])) for r in rows]
+    out = []
+    for n, r in enumerate(rows, 2):
+        mid = r.get("id") or ""
+        # Ids become file names ({id}.seg under --out): plain names only.
+        if not _ID.match(mid) or ".." in mid:
+            raise ValueError(f"{table_path} line {n}: model id {mid!r} is not a plain name "
+                             "(letters, digits, _ . -)")
+        try:
+            out.append((mid, r["category"], int(r["k"])))
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"{table_path} line {n}: needs id, category and an integer k") from None
+    return out
 
 
 def _read_labels(path):
@@ -238,10 +280,8 @@ def markdown_table(summary):
 
 def bar_chart(summary, path):
     """Bar chart of 1 - RI per category: method, Human, None. Needs matplotlib."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     cats = list(summary["categories"])
     series = [(summary["method"], summary["categories"])]
@@ -249,7 +289,9 @@ def bar_chart(summary, path):
         series.append((name, summary["references"][name]["categories"]))
     x = np.arange(len(cats))
     width = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(max(8, len(cats) * 0.6), 4))
+    fig = Figure(figsize=(max(8, len(cats) * 0.6), 4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
     for i, (name, data) in enumerate(series):
         ax.bar(x + i * width, [data.get(c, {}).get("RI_error", np.nan) for c in cats], width,
                label=name)
@@ -263,7 +305,6 @@ def bar_chart(summary, path):
         fig.savefig(tmp, dpi=110)
 
     fileio.atomic_write(path, write)
-    plt.close(fig)
 
 
 def write_report(summary, failures, out_dir, command):
@@ -306,8 +347,11 @@ def run_benchmark(data, out_dir, preset, *, auto=False, jobs=None, options=None,
     (summary, failures)
     """
     os.makedirs(out_dir, exist_ok=True)
-    data_dir, found = resolve_data(data, os.path.join(out_dir, ".data"))
-    rows = read_table(table or found)
+    data_dir, found = resolve_data(data, os.path.join(out_dir, ".data"), ids=ids)
+    try:
+        rows = read_table(table or found)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
     if ids is not None:
         wanted = {str(i) for i in ids}
         rows = [r for r in rows if r[0] in wanted]

@@ -11,7 +11,18 @@ import numpy as np
 
 from ..meshlab import fileio
 
-__all__ = ["render_views", "DEFAULT_VIEWS"]
+__all__ = ["render_views", "DEFAULT_VIEWS", "up_axis_for"]
+
+#: Formats whose convention is y up (OBJ, glTF, COLLADA, X3D/VRML); others
+#: (PLY, OFF, STL, the Princeton benchmark's meshes) are drawn z up.
+Y_UP_FORMATS = (".obj", ".gltf", ".glb", ".dae", ".x3d", ".wrl", ".fbx")
+
+
+def up_axis_for(path):
+    """The up axis a file's format conventionally uses: ``"y"`` or ``"z"``."""
+    import os
+
+    return "y" if os.path.splitext(str(path))[1].lower() in Y_UP_FORMATS else "z"
 
 #: (elevation, azimuth) in degrees.
 DEFAULT_VIEWS = ((10, -60), (10, 30), (10, 120))
@@ -40,10 +51,10 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
     max_faces : int, larger meshes are drawn from a random (seeded) subset of faces.
     vertical : {"x", "y", "z"}, the up axis (the PSB meshes are z-up).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # An explicit Agg canvas: pyplot and matplotlib.use() would change the
+    # caller's backend and figure registry.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     v = np.asarray(vertices, np.float64)
@@ -60,7 +71,8 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
     center = (v.max(axis=0) + v.min(axis=0)) / 2
     radius = (v.max(axis=0) - v.min(axis=0)).max() / 2
-    fig = plt.figure(figsize=(size * len(views), size))
+    fig = Figure(figsize=(size * len(views), size))
+    FigureCanvasAgg(fig)
     for i, (elev, azim) in enumerate(views):
         ax = fig.add_subplot(1, len(views), i + 1, projection="3d")
         d = _view_direction(elev, azim, vertical)
@@ -83,4 +95,3 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
         fig.savefig(tmp, dpi=100)
 
     fileio.atomic_write(path, write)
-    plt.close(fig)
