@@ -3,30 +3,46 @@
 Exit codes (stable, for shell scripts):
 
 - 0: success
-- 1: some work failed (a batch or benchmark with failed meshes; unexpected error)
-- 2: usage error (bad option or value)
-- 3: bad input mesh (unreadable, no faces, non-manifold, ...)
+- 1: some work failed (a batch or benchmark with failed meshes), or an
+  internal error (a bug: the message says so; ``-v`` shows the traceback)
+- 2: usage error (bad option or value, unusable output path)
+- 3: bad input mesh (unreadable, no faces, ...)
 - 4: invalid MLX filter script (nothing was run or written)
 - 5: refusing to overwrite an existing output (use --overwrite)
+- 130: interrupted (Ctrl-C or SIGTERM); no half-written output is left
+
+Every output path is checked before any computation: distinct from the
+other outputs and from the input, not a folder, in a writable place, a
+format pymeshlab can write, and absent unless ``--overwrite``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import shlex
+import signal
 import sys
 import time
 
-from .errors import MeshError, ParameterError, ScriptError
+from . import __version__
 from .core.presets import DEFAULT_PRESET, OPTION_DOCS, PRESETS
+from .errors import MeshError, ParameterError, ScriptError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_MESH, EXIT_SCRIPT, EXIT_EXISTS = 0, 1, 2, 3, 4, 5
+EXIT_INTERRUPTED = 130
+
+log = logging.getLogger("meshlab_spectral")
 
 
 class Progress:
-    """Progress on stderr, shown only once the work has taken more than ``delay`` seconds."""
+    """Progress on stderr, shown only once the work has taken more than ``delay`` seconds.
+
+    ``total=None`` (the automatic mode, where the number of parts is not known
+    in advance) shows a count instead of a bar.
+    """
 
     def __init__(self, label, delay=1.0, stream=None, enabled=True):
         self.label = label
@@ -35,6 +51,7 @@ class Progress:
         self.start = time.perf_counter()
         self.enabled = enabled
         self.shown = False
+        self._last = 0.0
 
     def __call__(self, done, total):
         if not self.enabled:
@@ -45,23 +62,26 @@ class Progress:
         tty = getattr(self.stream, "isatty", lambda: False)()
         if not tty:
             # Logs get one line per 10 % (or per 15 s), not a carriage-return bar.
-            step = max(1, total // 10)
-            if done < total and done % step and elapsed - getattr(self, "_last", 0.0) < 15:
+            step = max(1, (total or 10) // 10)
+            if (total is None or done < total) and done % step and elapsed - self._last < 15:
                 return
             self._last = elapsed
         self.shown = True
-        width = 30
-        frac = min(max(done / max(total, 1), 0.0), 1.0)
-        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
-        rate = done / elapsed if elapsed > 0 else 0
-        eta = (total - done) / rate if rate > 0 and done < total else 0
-        self.stream.write(("\r" if tty else "") + f"{self.label} [{bar}] {done}/{total} "
-                          f"{elapsed:5.1f}s" + (f" eta {eta:4.0f}s" if eta else "")
-                          + (" " if tty else "\n"))
+        if total is None:
+            text = f"{self.label}: {done} parts so far {elapsed:5.1f}s"
+        else:
+            width = 30
+            frac = min(max(done / max(total, 1), 0.0), 1.0)
+            bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+            rate = done / elapsed if elapsed > 0 else 0
+            eta = (total - done) / rate if rate > 0 and done < total else 0
+            text = (f"{self.label} [{bar}] {done}/{total} {elapsed:5.1f}s"
+                    + (f" eta {eta:4.0f}s" if eta else ""))
+        self.stream.write(("\r" if tty else "") + text + (" " if tty else "\n"))
         self.stream.flush()
 
     def close(self):
-        if self.shown:
+        if self.shown and getattr(self.stream, "isatty", lambda: False)():
             self.stream.write("\n")
             self.stream.flush()
 
@@ -72,15 +92,41 @@ def _segments_arg(text):
     try:
         k = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--segments must be a positive integer or 'auto', got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive integer or 'auto', got {text!r}")
     if k < 1:
-        raise argparse.ArgumentTypeError(f"--segments must be >= 1, got {k}")
+        raise argparse.ArgumentTypeError(f"must be >= 1 or 'auto', got {k}")
     return k
+
+
+def _positive_or_none(what):
+    def parse(text):
+        if text.lower() in ("none", "off", "0"):
+            return None
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a positive number of {what} or 'none', "
+                                             f"got {text!r}")
+        if not (x > 0 and x != float("inf")):
+            raise argparse.ArgumentTypeError(f"must be a positive number of {what} or 'none', "
+                                             f"got {text!r}")
+        return x
+    return parse
+
+
+def _jobs_arg(text):
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
 
 
 def _option_arg(text):
     if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--option needs NAME=VALUE, got {text!r}")
+        raise argparse.ArgumentTypeError(f"needs NAME=VALUE, got {text!r}")
     name, value = text.split("=", 1)
     try:
         value = json.loads(value)
@@ -91,126 +137,279 @@ def _option_arg(text):
     return name.strip(), value
 
 
+def _curvature_arg(text):
+    from .meshlab.curvature import resolve_curvature_method
+
+    try:
+        return resolve_curvature_method(text)
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Help with defaults shown and descriptions kept as written."""
+
+
 def add_segment_options(p):
-    """Segmentation options shared by segment, run, batch and benchmark."""
-    from .meshlab.filter import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD
+    """Segmentation options shared by segment, run, render, batch and benchmark."""
+    from .meshlab.curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD
 
     g = p.add_argument_group("segmentation")
     g.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS),
-                   help=f"parameter set (default: {DEFAULT_PRESET}); 'paper' is the published method")
-    g.add_argument("--curvature", default=DEFAULT_CURVATURE_METHOD, choices=CURVATURE_METHODS,
+                   help="parameter set; 'paper' is the published method")
+    g.add_argument("--curvature", default=DEFAULT_CURVATURE_METHOD, type=_curvature_arg,
                    metavar="METHOD",
-                   help="pymeshlab curvature method: " + ", ".join(CURVATURE_METHODS)
-                   + f" (default: {DEFAULT_CURVATURE_METHOD})")
+                   help="pymeshlab curvature method, any case, or a short name (quadric, sdqf, "
+                        "taubin, cycles, pca, discrete): " + ", ".join(CURVATURE_METHODS))
     g.add_argument("--repair", action="store_true",
                    help="accept non-manifold edges: curvature is computed on a repaired copy")
-    g.add_argument("--seed", type=int, default=0, help="seed of the random start vectors (default 0)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the random start vectors")
+    g.add_argument("--threads", type=_jobs_arg, default=1, metavar="N",
+                   help="BLAS/OpenMP threads inside the segmentation (1 is fastest for its "
+                        "small and sparse solves, and stays fast on a busy machine)")
     g.add_argument("--option", "-o", action="append", type=_option_arg, default=[],
                    metavar="NAME=VALUE",
                    help="override one preset option (repeatable; VALUE is JSON). Options: "
                    + "; ".join(f"{k}: {v}" for k, v in OPTION_DOCS.items()))
 
 
+def _add_common(p):
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress, summary or pymeshlab chatter on stderr (errors still shown)")
+    p.add_argument("--verbose", "-v", action="count", default=0,
+                   help="log what is checked, repaired and computed (-vv: more)")
+
+
 def _build_parser():
     p = argparse.ArgumentParser(
-        prog="meshlab-spectral",
+        prog="meshlab-spectral", formatter_class=_Formatter,
         description="Segment triangle meshes into parts by recursive spectral Cheeger cuts on "
                     "the shape index (Rajaallah et al. 2014), inside pymeshlab workflows.",
-        epilog="Exit codes: 0 ok, 1 some work failed, 2 usage error, 3 bad input mesh, "
-               "4 invalid filter script, 5 output exists.")
+        epilog="Exit codes: 0 ok, 1 some work failed or internal error, 2 usage error, 3 bad "
+               "input mesh, 4 invalid filter script, 5 output exists, 130 interrupted.")
+    p.add_argument("--version", action="version", version=_version_text())
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    s = sub.add_parser("segment", help="segment one mesh and save it (face quality = segment id, "
-                                       "face colour)",
+    s = sub.add_parser("segment", formatter_class=_Formatter,
+                       help="segment one mesh and save it (face quality = segment id, face colour)",
                        description="Segment IN and save it to OUT (any format pymeshlab writes). "
                                    "PLY keeps face quality and colour.")
     s.add_argument("input", metavar="IN", help="input mesh (any format pymeshlab reads)")
     s.add_argument("output", metavar="OUT", help="output mesh; its extension selects the format")
     s.add_argument("--segments", "-k", type=_segments_arg, default=None, metavar="K|auto",
-                   help="number of segments, or 'auto' for the stopping rule (default auto)")
-    s.add_argument("--seg", metavar="FILE", help="also write labels as a .seg file (one per line)")
-    s.add_argument("--json", metavar="FILE", help="also write a JSON summary (sizes, hierarchy, timings)")
-    s.add_argument("--overwrite", action="store_true", help="replace existing output files "
-                   "(the input is never replaced unless OUT is the input and this is given)")
-    s.add_argument("--quiet", "-q", action="store_true", help="no progress or summary on stderr")
+                   help="number of segments, or 'auto' for the stopping rule (default: auto)")
+    s.add_argument("--seg", metavar="FILE",
+                   help="also write the labels as a .seg file, one line per input face")
+    s.add_argument("--json", metavar="FILE",
+                   help="also write a JSON summary (sizes, hierarchy, timings)")
+    s.add_argument("--ascii", action="store_true",
+                   help="write PLY as text (readers such as meshio cannot read pymeshlab's binary "
+                        "PLY with face properties)")
+    s.add_argument("--overwrite", action="store_true",
+                   help="replace existing output files (OUT may then be the input itself)")
+    _add_common(s)
     add_segment_options(s)
 
-    i = sub.add_parser("info", help="describe a mesh and what would block segmentation",
+    i = sub.add_parser("info", formatter_class=_Formatter,
+                       help="describe a mesh and what would block segmentation",
                        description="Print faces, vertices, components, boundary and non-manifold "
                                    "edges, zero-area faces; exit 3 if segmentation would fail.")
-    i.add_argument("input", metavar="IN")
+    i.add_argument("input", metavar="IN", help="mesh file")
     i.add_argument("--json", action="store_true", help="print JSON instead of text")
-    r = sub.add_parser("run", help="run an MLX filter script (native + package filters) on a mesh",
-                       description="Load IN, validate SCRIPT completely (filter and parameter "
-                                   "names, types, files; nothing runs if anything is wrong), run "
-                                   "it, save the current mesh to OUT. Relative file names in the "
-                                   "script are resolved against OUT's folder.")
-    r.add_argument("script", metavar="SCRIPT.mlx")
-    r.add_argument("input", metavar="IN")
-    r.add_argument("output", metavar="OUT")
-    r.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
-    r.add_argument("--quiet", "-q", action="store_true")
+    _add_common(i)
 
-    v = sub.add_parser("render", help="headless PNG of a segmented mesh from a few views",
-                       description="Segment IN (or, with --as-is, use its stored face colours) "
-                                   "and draw it with per-face colours and simple shading. Needs "
-                                   "matplotlib: pip install 'meshlab-spectral[render]'.")
-    v.add_argument("input", metavar="IN")
-    v.add_argument("output", metavar="OUT.png")
-    v.add_argument("--segments", "-k", type=_segments_arg, default=None, metavar="K|auto")
-    v.add_argument("--as-is", action="store_true", help="do not segment; draw the face colours")
+    r = sub.add_parser("run", formatter_class=_Formatter,
+                       help="run an MLX filter script (native + package filters) on a mesh",
+                       description="Load IN, validate SCRIPT completely (filter and parameter "
+                                   "names, types, values, files, where it writes; nothing runs "
+                                   "if anything is wrong), run it, save the current mesh to OUT. "
+                                   "Relative file names in the script are resolved against OUT's "
+                                   "folder, and the script may write only inside that folder.")
+    r.add_argument("script", metavar="SCRIPT.mlx", help="MLX filter script")
+    r.add_argument("input", metavar="IN", help="input mesh")
+    r.add_argument("output", metavar="OUT", help="where the final mesh is saved")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace OUT and any file the script's save steps name")
+    r.add_argument("--ascii", action="store_true", help="write PLY as text")
+    r.add_argument("--threads", type=_jobs_arg, default=1, metavar="N",
+                   help="BLAS/OpenMP threads inside the segmentation steps")
+    _add_common(r)
+
+    v = sub.add_parser("render", formatter_class=_Formatter,
+                       help="headless PNG of a segmented mesh from a few views",
+                       description="Draw IN with the face colours stored in it, or, with "
+                                   "--segment, segment it first. Needs matplotlib: pip install "
+                                   "'meshlab-spectral[render]'.")
+    v.add_argument("input", metavar="IN", help="mesh file (a segmented PLY keeps face colours)")
+    v.add_argument("output", metavar="OUT.png", help="picture to write")
+    v.add_argument("--segment", action="store_true",
+                   help="segment IN first instead of drawing its stored colours")
+    v.add_argument("--segments", "-k", type=_segments_arg, default=None, metavar="K|auto",
+                   help="with --segment: number of segments (default: auto)")
     v.add_argument("--title", help="picture title (default: file name and segment count)")
-    v.add_argument("--up", default="z", choices=["x", "y", "z"], help="up axis (default z)")
-    v.add_argument("--overwrite", action="store_true")
+    v.add_argument("--up", default="auto", choices=["auto", "x", "y", "z"],
+                   help="up axis; auto: y for OBJ, glTF, COLLADA and X3D/VRML files (their "
+                        "convention), z for PLY, OFF, STL (the Princeton benchmark's meshes)")
+    v.add_argument("--overwrite", action="store_true", help="replace an existing picture")
+    _add_common(v)
     add_segment_options(v)
 
-    bt = sub.add_parser("batch", help="segment every mesh of a folder or glob (resumable)",
+    bt = sub.add_parser("batch", formatter_class=_Formatter,
+                        help="segment every mesh of a folder or glob (resumable)",
                         description="Segment every mesh (.ply .off .obj .stl) under INPUT into "
                                     "OUTPUT_DIR with a process pool (or a Dask cluster). A "
                                     "manifest makes reruns skip finished meshes and redo "
-                                    "interrupted ones; failures are listed in failures.txt and "
-                                    "make the exit code 1.")
-    bt.add_argument("input", metavar="INPUT_DIR_OR_GLOB")
-    bt.add_argument("output", metavar="OUTPUT_DIR")
-    bt.add_argument("--segments", "-k", type=_segments_arg, default=None, metavar="K|auto")
+                                    "interrupted or changed ones; failures are listed in "
+                                    "failures.txt and make the exit code 1. OUTPUT_DIR is locked "
+                                    "while a batch writes into it; outputs never replace inputs.")
+    bt.add_argument("input", metavar="INPUT_DIR_OR_GLOB", help="folder (searched recursively) "
+                    "or a quoted glob pattern")
+    bt.add_argument("output", metavar="OUTPUT_DIR", help="folder for outputs and the manifest")
+    bt.add_argument("--segments", "-k", type=_segments_arg, default=None, metavar="K|auto",
+                    help="number of segments per mesh, or 'auto' (default: auto)")
     bt.add_argument("--format", default="ply", choices=["ply", "seg", "both"],
-                    help="outputs per mesh (default ply)")
-    bt.add_argument("--jobs", "-j", type=int, default=None, help="worker processes (default: all cores)")
-    bt.add_argument("--timeout", type=float, default=600.0, help="seconds per mesh (default 600)")
-    bt.add_argument("--memory-limit", type=float, default=None, metavar="MiB",
-                    help="address-space limit per worker (default: none)")
+                    help="outputs per mesh")
+    bt.add_argument("--jobs", "-j", type=_jobs_arg, default=None,
+                    help="worker processes (default: all cores)")
+    bt.add_argument("--timeout", type=_positive_or_none("seconds"), default=600.0,
+                    help="seconds per mesh, or 'none'")
+    bt.add_argument("--memory-limit", type=_positive_or_none("MiB"), default=None, metavar="MiB",
+                    help="address-space limit per worker, or 'none'")
     bt.add_argument("--retry-failed", action="store_true", help="redo meshes that failed before")
     bt.add_argument("--dask", metavar="ADDRESS",
                     help="send tasks to this Dask scheduler (pip install 'meshlab-spectral[dask]')")
-    bt.add_argument("--quiet", "-q", action="store_true")
+    _add_common(bt)
     add_segment_options(bt)
 
-    b = sub.add_parser("benchmark", help="score a preset on the Princeton Segmentation Benchmark",
+    b = sub.add_parser("benchmark", formatter_class=_Formatter,
+                       help="score a preset on the Princeton Segmentation Benchmark",
                        description="Segment every model of the benchmark table at its target k "
                                    "(or --k auto), compare with every human segmentation, write "
                                    "{id}.seg, results.json, results.md and ri_by_category.png "
                                    "into --out. Human, None and Every rows are measured in the "
-                                   "same run.")
+                                   "same run. The data is the Princeton Segmentation Benchmark "
+                                   "(https://segeval.cs.princeton.edu/): a folder with off/ and "
+                                   "seg/Benchmark/, or a tar(.xz) of one, with an nseg_*.tsv "
+                                   "table (id, category, k) beside it.")
     b.add_argument("--data", required=True, metavar="DIR_OR_TAR",
                    help="benchmark folder (off/, seg/Benchmark/) or a tar(.xz) of it")
     b.add_argument("--table", metavar="TSV", help="nseg table (default: nseg_*.tsv beside --data)")
     b.add_argument("--k", default="target", choices=["target", "auto"],
                    help="target: the table's k per model; auto: the stopping rule decides")
-    b.add_argument("--jobs", "-j", type=int, default=None, help="worker processes (default: all cores)")
+    b.add_argument("--jobs", "-j", type=_jobs_arg, default=None,
+                   help="worker processes (default: all cores)")
     b.add_argument("--out", required=True, metavar="DIR", help="output folder")
     b.add_argument("--ids", metavar="ID,ID,...", help="only these model ids")
     b.add_argument("--no-references", action="store_true",
                    help="skip the Human/None/Every rows (faster)")
-    b.add_argument("--timeout", type=float, default=600, help="seconds per model (default 600)")
+    b.add_argument("--timeout", type=_positive_or_none("seconds"), default=600.0,
+                   help="seconds per model, or 'none'")
+    _add_common(b)
     add_segment_options(b)
     return p, sub
 
 
-def _check_outputs(paths, overwrite):
-    """Refuse existing outputs unless --overwrite (that includes OUT == IN)."""
-    for path in paths:
-        if path is not None and os.path.exists(path) and not overwrite:
-            raise FileExistsError(f"{path} exists; pass --overwrite to replace it")
+def _version_text():
+    from importlib import metadata
+
+    parts = []
+    for dist in ("pymeshlab", "numpy", "scipy"):
+        try:
+            parts.append(f"{dist} {metadata.version(dist)}")
+        except metadata.PackageNotFoundError:
+            parts.append(f"{dist} missing")
+    return f"meshlab-spectral {__version__} ({', '.join(parts)})"
+
+
+def _writable_format(ext):
+    """Whether pymeshlab can write files with this extension (probed on a tetrahedron)."""
+    import tempfile
+
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.create_tetrahedron()
+    with tempfile.TemporaryDirectory() as d:
+        try:
+            ms.save_current_mesh(os.path.join(d, "probe" + ext))
+        except Exception:  # pymeshlab's exception types do not share a base class
+            return False
+    return True
+
+
+def check_outputs(outputs, inputs=(), overwrite=False, mesh_outputs=()):
+    """Refuse unusable output paths before any work (see the module doc).
+
+    Parameters
+    ----------
+    outputs : list of str or None (None entries are ignored).
+    inputs : paths the outputs must differ from unless ``overwrite``.
+    overwrite : bool
+    mesh_outputs : the outputs whose extension pymeshlab must be able to write.
+
+    Returns
+    -------
+    list of absolute paths (None kept).
+    """
+    resolved = [os.path.abspath(o) if o is not None else None for o in outputs]
+    real = [os.path.realpath(o) for o in resolved if o is not None]
+    if len(set(real)) < len(real):
+        dup = next(o for o in real if real.count(o) > 1)
+        raise ParameterError(f"two outputs are the same file ({dup}): give each output its own name")
+    in_real = {os.path.realpath(os.path.abspath(i)) for i in inputs}
+    for path in resolved:
+        if path is None:
+            continue
+        if os.path.isdir(path) or path.endswith(os.sep):
+            raise ParameterError(f"{path} is a folder; give a file name")
+        parent = os.path.dirname(path)
+        probe = parent
+        while not os.path.exists(probe):
+            probe = os.path.dirname(probe)
+        if not os.path.isdir(probe):
+            raise ParameterError(f"cannot write {path}: {probe} is not a folder")
+        if not os.access(probe, os.W_OK | os.X_OK):
+            raise ParameterError(f"cannot write {path}: {probe} is not writable")
+        if os.path.exists(path) and not overwrite:
+            what = "is the input" if os.path.realpath(path) in in_real else "exists"
+            raise FileExistsError(f"{path} {what}; pass --overwrite to replace it")
+    for path in mesh_outputs:
+        ext = os.path.splitext(path)[1].lower()
+        if not ext or not _writable_format(ext):
+            raise ParameterError(f"cannot write {path}: pymeshlab does not write {ext or 'files'} "
+                                 "without an extension; use .ply, .obj, .off, .stl, ...")
+    return resolved
+
+
+def _save_options(path, args):
+    return {"binary": False} if getattr(args, "ascii", False) and path.lower().endswith(".ply") \
+        else {}
+
+
+class _quiet_fds:
+    """Silence C-level stdout and stderr (pymeshlab's chatter) for a block, with -q."""
+
+    def __init__(self, enabled):
+        self.enabled = enabled
+
+    def __enter__(self):
+        if self.enabled:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            self.saved = [os.dup(1), os.dup(2)]
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            os.close(null)
+        return self
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            os.dup2(self.saved[0], 1)
+            os.dup2(self.saved[1], 2)
+            for fd in self.saved:
+                os.close(fd)
+        return False
 
 
 def segmentation_summary(seg, path=None):
@@ -232,40 +431,52 @@ def segmentation_summary(seg, path=None):
     }
 
 
-def cmd_segment(args):
-    from .meshlab import fileio
-    from .meshlab.filter import apply, load_meshset, save_meshset
+def _segment_kwargs(args):
+    return dict(preset=args.preset, curvature_method=args.curvature, repair=args.repair,
+                seed=args.seed, threads=args.threads, **dict(args.option))
 
-    _check_outputs([args.output, args.seg, args.json], args.overwrite)
-    ms = load_meshset(args.input)
+
+def cmd_segment(args):
+    from .core.presets import resolve_options
+    from .meshlab import fileio
+    from .meshlab.filter import apply
+    from .meshlab.io import load_mesh_file, save_meshset
+
+    resolve_options(args.preset, dict(args.option))  # bad options before any work
+    out, seg_path, json_path = check_outputs([args.output, args.seg, args.json], [args.input],
+                                             args.overwrite, mesh_outputs=[args.output])
+    lm = load_mesh_file(args.input)
+    for note in lm.notes:
+        log.info("%s: %s", args.input, note)
     prog = Progress(f"segmenting {os.path.basename(args.input)}", enabled=not args.quiet)
     t = time.perf_counter()
-    res = apply(ms, n_segments=args.segments, preset=args.preset,
-                curvature_method=args.curvature, repair=args.repair, seed=args.seed,
-                progress=prog, **dict(args.option))
+    with _quiet_fds(args.quiet):
+        res = apply(lm.meshset, n_segments=args.segments, progress=prog,
+                    face_groups=lm.face_of_triangle, name=args.input, **_segment_kwargs(args))
     prog.close()
-    save_meshset(ms, args.output)
     seg = res.segmentation
-    if args.seg:
-        fileio.write_seg(seg.labels, args.seg)
-    if args.json:
+    save_meshset(lm.meshset, out, **_save_options(out, args))
+    if seg_path:
+        fileio.write_seg(lm.input_labels(seg.labels), seg_path)
+    if json_path:
         summary = segmentation_summary(seg, args.input)
         summary["attributes"] = res.attributes
-        fileio.write_text(args.json, json.dumps(summary, indent=1))
+        summary["notes"] = lm.notes
+        fileio.write_text(json_path, json.dumps(summary, indent=1))
     if not args.quiet:
-        print(f"{args.input}: {seg.labels.size} faces -> {seg.n_segments} segments "
-              f"({time.perf_counter() - t:.2f} s) -> {args.output}", file=sys.stderr)
+        print(f"{args.input}: {lm.n_input_faces} faces -> {seg.n_segments} segments "
+              f"({time.perf_counter() - t:.2f} s) -> {out}", file=sys.stderr)
     return EXIT_OK
 
 
 def cmd_info(args):
     from .core.mesh_checks import mesh_report
-    from .meshlab.filter import load_meshset
+    from .meshlab.io import load_mesh_file
 
-    ms = load_meshset(args.input)
-    m = ms.current_mesh()
+    lm = load_mesh_file(args.input)
+    m = lm.meshset.current_mesh()
     rep = mesh_report(m.vertex_matrix(), m.face_matrix(), args.input)
-    d = {"input": args.input, **rep.as_dict(), "segmentable": not rep.problems}
+    d = {"input": args.input, **rep.as_dict(), "notes": lm.notes, "segmentable": not rep.problems}
     if args.json:
         print(json.dumps(d, indent=1))
     else:
@@ -275,50 +486,59 @@ def cmd_info(args):
 
 
 def cmd_run(args):
-    from .meshlab.filter import load_meshset, save_meshset
+    from .meshlab.io import load_mesh_file, save_meshset
     from .meshlab.mlx import load_script, run_script
 
-    base = os.path.dirname(os.path.abspath(args.output))
-    script = load_script(args.script, base_dir=base)  # validate before touching anything
-    _check_outputs([args.output], args.overwrite)
-    ms = load_meshset(args.input)
+    out, = check_outputs([args.output], [args.input], args.overwrite, mesh_outputs=[args.output])
+    base = os.path.dirname(out)
+    # The whole script, including where it writes, is validated before anything runs.
+    script = load_script(args.script, base_dir=base, overwrite=args.overwrite)
+    lm = load_mesh_file(args.input)
     prog = Progress(f"running {os.path.basename(args.script)}", enabled=not args.quiet)
-    run_script(script, ms, base_dir=base, progress=prog)
+    with _quiet_fds(args.quiet):
+        run_script(script, lm.meshset, base_dir=base, progress=prog, overwrite=args.overwrite,
+                   threads=args.threads)
     prog.close()
-    save_meshset(ms, args.output)
+    save_meshset(lm.meshset, out, overwrite=True, **_save_options(out, args))
     if not args.quiet:
-        print(f"{args.input}: {len(script.steps)} filters -> {args.output}", file=sys.stderr)
+        print(f"{args.input}: {len(script.steps)} filters -> {out}", file=sys.stderr)
     return EXIT_OK
 
 
 def cmd_render(args):
-    from .meshlab.filter import load_meshset, palette, segment_meshset
-    from .views.render import render_views
+    from .meshlab.filter import palette, segment_meshset
+    from .meshlab.io import load_mesh_file
+    from .views.render import render_views, up_axis_for
 
-    _check_outputs([args.output], args.overwrite)
-    ms = load_meshset(args.input)
-    m = ms.current_mesh()
+    out, = check_outputs([args.output], [args.input], args.overwrite)
+    lm = load_mesh_file(args.input)
+    m = lm.meshset.current_mesh()
     v, f = m.vertex_matrix(), m.face_matrix()
-    if args.as_is:
-        if not m.has_face_color():
-            raise MeshError(f"mesh {args.input}: has no face colours to draw (drop --as-is)")
-        colors = m.face_color_matrix()[:, :3]
-        title = args.title or os.path.basename(args.input)
-    else:
-        seg = segment_meshset(ms, args.segments, args.preset, curvature_method=args.curvature,
-                              repair=args.repair, seed=args.seed, **dict(args.option))
+    if args.segment:
+        with _quiet_fds(args.quiet):
+            seg = segment_meshset(lm.meshset, args.segments, face_groups=lm.face_of_triangle,
+                                  **_segment_kwargs(args))
         colors = palette(seg.n_segments)[seg.labels]
         title = args.title or f"{os.path.basename(args.input)}: {seg.n_segments} segments ({seg.preset})"
+    else:
+        if not m.has_face_color():
+            raise MeshError(f"mesh {args.input}: has no face colours to draw; segment it first "
+                            "(meshlab-spectral segment) or pass --segment")
+        colors = m.face_color_matrix()[:, :3]
+        n = len({tuple(c) for c in (colors * 255).round().astype(int).tolist()})
+        title = args.title or f"{os.path.basename(args.input)}: {n} colours"
+    up = up_axis_for(args.input) if args.up == "auto" else args.up
+    log.info("%s: drawing with %s up", args.input, up)
     try:
-        render_views(v, f, colors, args.output, title=title, vertical=args.up)
+        render_views(v, f, colors, out, title=title, vertical=up)
     except ImportError:
         raise ParameterError("render needs matplotlib: pip install 'meshlab-spectral[render]'") from None
     return EXIT_OK
 
 
 def cmd_batch(args):
+    from .core.presets import resolve_options
     from .runs.batch import run_batch
-    from .presets import resolve_options
 
     params = {"n_segments": args.segments, "preset": args.preset,
               "curvature_method": args.curvature, "repair": args.repair, "seed": args.seed,
@@ -340,8 +560,12 @@ def cmd_batch(args):
         prog.close()
         if client is not None:
             client.close()
-    print(f"batch: {summary.done} done, {summary.skipped} skipped, {summary.failed} failed, "
-          f"{summary.total} total, {summary.seconds:.1f} s", file=sys.stderr)
+    for problem in summary.problems:
+        print(f"warning: {problem}", file=sys.stderr)
+    before = (f", {summary.failed_before} failed before (not retried; --retry-failed)"
+              if summary.failed_before else "")
+    print(f"batch: {summary.done} done, {summary.skipped} up to date, {summary.failed} failed"
+          f"{before}, {summary.total} total, {summary.seconds:.1f} s", file=sys.stderr)
     for f in summary.failures:
         print(f"FAILED {f['input']}: {(f['error'] or '').splitlines()[0]}", file=sys.stderr)
     return EXIT_OK if summary.ok else EXIT_FAILED
@@ -351,7 +575,7 @@ def cmd_benchmark(args):
     from .evaluation.benchmark import run_benchmark
 
     opts = {**dict(args.option), "curvature_method": args.curvature, "repair": args.repair}
-    prog = Progress("benchmark", delay=0.0)
+    prog = Progress("benchmark", delay=0.0, enabled=not args.quiet)
     ids = args.ids.split(",") if args.ids else None
     command = "meshlab-spectral " + " ".join(shlex.quote(a) for a in args.argv)
     summary, failures = run_benchmark(
@@ -364,7 +588,7 @@ def cmd_benchmark(args):
     print(f"{summary['method']}: " + ", ".join(f"{k}={o[k]:.3f}" for k in o), file=sys.stderr)
     for f in failures:
         print(f"FAILED {f['id']}: {f['error'].splitlines()[0]}", file=sys.stderr)
-    print(f"results in {args.out}/results.md", file=sys.stderr)
+    print(f"results in {os.path.join(args.out, 'results.md')}", file=sys.stderr)
     return EXIT_FAILED if failures else EXIT_OK
 
 
@@ -372,11 +596,29 @@ COMMANDS = {"segment": cmd_segment, "info": cmd_info, "run": cmd_run, "render": 
             "batch": cmd_batch, "benchmark": cmd_benchmark}
 
 
+def _configure_logging(verbose, quiet):
+    if quiet or not verbose:
+        return None
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("meshlab-spectral: %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
+    return handler
+
+
+def _terminate(signum, frame):
+    # SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary files.
+    raise KeyboardInterrupt
+
+
 def main(argv=None):
-    parser, sub = _build_parser()
+    parser, _ = _build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     args.argv = argv
+    handler = _configure_logging(args.verbose, args.quiet)
+    previous = signal.signal(signal.SIGTERM, _terminate) \
+        if threading_is_main() else None
     try:
         return COMMANDS[args.command](args)
     except FileExistsError as exc:
@@ -388,12 +630,31 @@ def main(argv=None):
     except ScriptError as exc:
         print(f"meshlab-spectral: invalid script: {exc}", file=sys.stderr)
         return EXIT_SCRIPT
-    except (ParameterError, ValueError) as exc:
+    except (ParameterError, FileNotFoundError, NotADirectoryError, PermissionError) as exc:
         print(f"meshlab-spectral: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("meshlab-spectral: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug, not a usage error: say so
+        if args.verbose:
+            import traceback
+
+            traceback.print_exc()
+        print(f"meshlab-spectral: internal error: {type(exc).__name__}: {exc} (a bug; please "
+              "report it with the command; -v shows the traceback)", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        if handler is not None:
+            log.removeHandler(handler)
+
+
+def threading_is_main():
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":  # pragma: no cover
