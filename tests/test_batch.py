@@ -35,10 +35,11 @@ def test_batch_with_corrupt_file_and_point_cloud(tmp_path, sample_path):
     assert "no faces" in man["cloud.off"]["error"]
     assert (out / "m0.ply").exists() and (out / "m0.seg").exists()
     assert "corrupt.off" in (out / "failures.txt").read_text()
-    # a rerun skips everything that is done, and keeps the failures
+    # a rerun skips everything that is done, and keeps the failures (counted once)
     before = os.stat(out / "m0.ply").st_mtime_ns
     s = run_batch(str(src), str(out), {**PARAMS}, jobs=1, fmt="both")
-    assert s.done == 0 and s.skipped == 4 and s.failed == 2
+    assert (s.done, s.skipped, s.failed, s.failed_before, s.total) == (0, 2, 0, 2, 4)
+    assert not s.ok
     assert os.stat(out / "m0.ply").st_mtime_ns == before
 
 
@@ -113,3 +114,23 @@ def test_dask_local_cluster_with_a_killed_worker(tmp_path, sample_path, monkeypa
     assert all(e["status"] == "done" for e in man.values())
     for i in range(6):
         assert np.loadtxt(out / f"m{i}.seg", dtype=int).max() == 3
+
+
+def test_dask_relative_out_after_a_bad_mesh_lands_in_the_callers_folder(tmp_path, sample_path,
+                                                                        monkeypatch):
+    # Outputs are absolute before they reach a worker, and a worker's pymeshlab
+    # load error comes back as a plain exception (pymeshlab's own types abort
+    # the client that unpickles them).
+    distributed = pytest.importorskip("distributed")
+    src = make_inputs(tmp_path / "in", sample_path, 2)
+    (src / "a_garbage.stl").write_bytes(b"not an stl" * 10)
+    monkeypatch.chdir(tmp_path)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        s = run_batch("in", "out/x", PARAMS, fmt="seg", dask_client=client)
+    assert (s.done, s.failed) == (2, 1)
+    assert (tmp_path / "out" / "x" / "m0.seg").exists() and (tmp_path / "out" / "x" / "m1.seg").exists()
+    assert not (tmp_path / "in" / "out").exists()
+    man = load_manifest(str(tmp_path / "out" / "x"))
+    assert "MeshError" in man["a_garbage.stl"]["error"]

@@ -33,7 +33,7 @@ def test_every_core_module_imports_with_pymeshlab_unimportable():
 def test_no_import_arrow_runs_from_the_core_to_another_room():
     # Static check, including imports inside functions: core modules import only
     # the standard library, numpy, scipy, each other and meshlab_spectral.errors.
-    allowed_third_party = {"numpy", "scipy", "pyamg"}
+    allowed_third_party = {"numpy", "scipy", "pyamg", "threadpoolctl"}
     for name in _core_modules():
         path = os.path.join(PKG, "core", name + ".py")
         tree = ast.parse(open(path).read(), path)
