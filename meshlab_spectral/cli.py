@@ -161,8 +161,11 @@ def add_segment_options(p):
                    metavar="METHOD",
                    help="pymeshlab curvature method, any case, or a short name (quadric, sdqf, "
                         "taubin, cycles, pca, discrete): " + ", ".join(CURVATURE_METHODS))
-    g.add_argument("--repair", action="store_true",
-                   help="accept non-manifold edges: curvature is computed on a repaired copy")
+    g.add_argument("--strict", action="store_true",
+                   help="refuse a mesh with defects (duplicate vertices, unwelded seams, zero-area "
+                        "or duplicate faces, flipped faces, non-manifold edges) instead of "
+                        "segmenting it on a repaired working copy")
+    g.add_argument("--repair", action="store_true", help=argparse.SUPPRESS)  # the default now
     g.add_argument("--seed", type=int, default=0, help="seed of the random start vectors")
     g.add_argument("--threads", type=_jobs_arg, default=1, metavar="N",
                    help="BLAS/OpenMP threads inside the segmentation (1 is fastest for its "
@@ -211,9 +214,10 @@ def _build_parser():
     add_segment_options(s)
 
     i = sub.add_parser("info", formatter_class=_Formatter,
-                       help="describe a mesh and what would block segmentation",
+                       help="describe a mesh, what segmentation would repair, what blocks it",
                        description="Print faces, vertices, components, boundary and non-manifold "
-                                   "edges, zero-area faces; exit 3 if segmentation would fail.")
+                                   "edges, zero-area faces, and the repairs the working copy "
+                                   "would make; exit 3 if segmentation is impossible.")
     i.add_argument("input", metavar="IN", help="mesh file")
     i.add_argument("--json", action="store_true", help="print JSON instead of text")
     _add_common(i)
@@ -432,7 +436,7 @@ def segmentation_summary(seg, path=None):
 
 
 def _segment_kwargs(args):
-    return dict(preset=args.preset, curvature_method=args.curvature, repair=args.repair,
+    return dict(preset=args.preset, curvature_method=args.curvature, repair=not args.strict,
                 seed=args.seed, threads=args.threads, **dict(args.option))
 
 
@@ -477,6 +481,9 @@ def cmd_info(args):
     m = lm.meshset.current_mesh()
     rep = mesh_report(m.vertex_matrix(), m.face_matrix(), args.input)
     d = {"input": args.input, **rep.as_dict(), "notes": lm.notes, "segmentable": not rep.problems}
+    if rep.repairs and not args.json:
+        print(f"{args.input}: segmentation works on a repaired copy: " + "; ".join(rep.repairs),
+              file=sys.stderr)
     if args.json:
         print(json.dumps(d, indent=1))
     else:
@@ -541,7 +548,7 @@ def cmd_batch(args):
     from .runs.batch import run_batch
 
     params = {"n_segments": args.segments, "preset": args.preset,
-              "curvature_method": args.curvature, "repair": args.repair, "seed": args.seed,
+              "curvature_method": args.curvature, "repair": not args.strict, "seed": args.seed,
               "options": dict(args.option)}
     resolve_options(args.preset, params["options"])  # reject bad options before starting
     client = None
@@ -574,7 +581,7 @@ def cmd_batch(args):
 def cmd_benchmark(args):
     from .evaluation.benchmark import run_benchmark
 
-    opts = {**dict(args.option), "curvature_method": args.curvature, "repair": args.repair}
+    opts = {**dict(args.option), "curvature_method": args.curvature, "repair": not args.strict}
     prog = Progress("benchmark", delay=0.0, enabled=not args.quiet)
     ids = args.ids.split(",") if args.ids else None
     command = "meshlab-spectral " + " ".join(shlex.quote(a) for a in args.argv)

@@ -104,8 +104,13 @@ def test_bad_input_messages():
     bad[4] = np.nan
     with pytest.raises(MeshError, match="NaN or inf"):
         ms_.segment(bad, f, *_curv(v))
-    with pytest.raises(MeshError, match="zero area"):
-        ms_.segment(np.vstack([v, v[:1]]), np.vstack([f, [[0, len(v), 1]]]), *_curv(np.vstack([v, v[:1]])))
+    # a zero-area face is segmented, not refused: it takes a neighbour's label
+    vz = np.vstack([v, v[:1]])
+    fz = np.vstack([f, [[0, len(v), 1]]])
+    seg = ms_.segment(vz, fz, *_curv(vz), n_segments=2)
+    assert seg.labels.shape == (len(fz),) and "zero area" in " ".join(seg.notes)
+    with pytest.raises(MeshError, match="zero area.*strict"):
+        ms_.segment(vz, fz, *_curv(vz), repair=False)
     with pytest.raises(ParameterError, match="between 1 and the number of faces"):
         ms_.segment(v, f, *_curv(v), n_segments=len(f) + 1)
     with pytest.raises(ParameterError, match="between 1"):
@@ -134,11 +139,12 @@ def nonmanifold_mesh():
     return v, faces
 
 
-def test_nonmanifold_refused_with_hint_and_repaired_on_request():
+def test_nonmanifold_edges_are_segmented_and_refused_only_in_strict_mode():
     v, f = nonmanifold_mesh()
-    with pytest.raises(MeshError, match="non-manifold edges.*repair=True"):
-        segment_meshset(pymeshlab.Mesh(v, f), 2)
-    seg = segment_meshset(pymeshlab.Mesh(v, f), 2, repair=True)
+    with pytest.raises(MeshError, match="non-manifold edges.*strict"):
+        segment_meshset(pymeshlab.Mesh(v, f), 2, repair=False)
+    seg = segment_meshset(pymeshlab.Mesh(v, f), 2)
+    assert "non-manifold" in " ".join(seg.notes)
     assert seg.labels.shape == (len(f),)
     half = len(f) // 2
     # the two glued spheres end up in different segments

@@ -55,13 +55,19 @@ class FaceAdjacency:
     n_boundary_edges : int
         Edges used by one face.
     nonmanifold_edges : (n, 2) int64 array
-        Edges used by three or more faces (they link no faces).
+        Edges used by three or more faces.
+    boundary_edges : (n_boundary_edges, 2) int64 array, the vertices of each boundary edge.
+    boundary_faces : (n_boundary_edges,) int64 array, the face of each boundary edge.
+    nonmanifold_faces : list of int64 arrays, the faces around each non-manifold edge.
     """
 
     pairs: np.ndarray
     edges: np.ndarray
     n_boundary_edges: int
     nonmanifold_edges: np.ndarray
+    boundary_edges: np.ndarray = None
+    boundary_faces: np.ndarray = None
+    nonmanifold_faces: list = None
 
 
 def face_adjacency(faces):
@@ -95,11 +101,15 @@ def face_adjacency(faces):
     pairs, two = pairs[keep], two[keep]
     edges = np.stack([lo[two], hi[two]], axis=1)
     many = starts[counts > 2]
+    one = starts[counts == 1]
     return FaceAdjacency(
         pairs=pairs,
         edges=edges,
-        n_boundary_edges=int((counts == 1).sum()),
+        n_boundary_edges=int(one.size),
         nonmanifold_edges=np.stack([lo[many], hi[many]], axis=1),
+        boundary_edges=np.stack([lo[one], hi[one]], axis=1),
+        boundary_faces=owner[one],
+        nonmanifold_faces=[np.unique(owner[s:s + c]) for s, c in zip(many, counts[counts > 2])],
     )
 
 

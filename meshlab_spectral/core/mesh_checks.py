@@ -1,8 +1,10 @@
 """Input validation of triangle meshes (numpy only).
 
-Each check raises :class:`~meshlab_spectral.errors.MeshError` with the mesh's
-name, the counts and the first offending indices, before any numerical or
-pymeshlab code sees the data (pymeshlab segfaults on out-of-range faces).
+:func:`check_arrays` raises :class:`~meshlab_spectral.errors.MeshError` with
+the mesh's name, the counts and the first offending indices, before any
+numerical or pymeshlab code sees the data (pymeshlab segfaults on
+out-of-range faces). Defects a mesh can be segmented despite are handled by
+:mod:`.repair`; :func:`mesh_report` describes both.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from .dual_graph import face_adjacency
 from ..errors import MeshError
 from .shape_index import face_areas
 
-__all__ = ["MeshCheck", "MeshReport", "check_arrays", "check_mesh", "mesh_report", "unit_scale"]
+__all__ = ["MeshReport", "check_arrays", "mesh_report", "unit_scale"]
 
 
 def _first(idx, n=5):
@@ -81,69 +83,6 @@ def unit_scale(vertices):
 
 
 @dataclass(frozen=True)
-class MeshCheck:
-    """A validated triangle mesh, in the units the numerical core works in.
-
-    Attributes
-    ----------
-    vertices : (n_vertices, 3) float64 array, as given.
-    faces : (n_faces, 3) int64 array
-    adjacency : FaceAdjacency
-    areas : (n_faces,) float64 array, areas of the mesh scaled by ``scale``.
-    scale : float, :func:`unit_scale` of the vertices.
-    """
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    adjacency: object
-    areas: np.ndarray
-    scale: float
-
-    def matches(self, vertices, faces):
-        """Whether this check was made for these very arrays (O(n) comparison)."""
-        v, f = np.asarray(vertices), np.asarray(faces)
-        return (v.shape == self.vertices.shape and f.shape == self.faces.shape
-                and np.array_equal(f, self.faces) and np.array_equal(v, self.vertices))
-
-
-def check_mesh(vertices, faces, name="input", allow_nonmanifold=False, allow_degenerate=False):
-    """Validate a triangle mesh for segmentation and return its face adjacency.
-
-    Parameters
-    ----------
-    vertices : (n_vertices, 3) float array
-    faces : (n_faces, 3) int array
-    name : str, used in messages.
-    allow_nonmanifold : bool
-        Accept edges shared by three or more faces (they then link no faces).
-    allow_degenerate : bool
-        Accept zero-area faces.
-
-    Returns
-    -------
-    MeshCheck
-    """
-    v, f = check_arrays(vertices, faces, name)
-    scale = unit_scale(v)
-    areas = face_areas(v * scale, f)
-    total = areas.sum()
-    if not allow_degenerate:
-        zero = np.flatnonzero(areas <= 1e-14 * max(total, np.finfo(float).tiny))
-        if zero.size:
-            raise MeshError(f"mesh {name}: {zero.size} of {f.shape[0]} faces have zero area "
-                            f"(first: {_first(zero)}); remove them, e.g. with pymeshlab's "
-                            "meshing_remove_null_faces")
-    adj = face_adjacency(f)
-    if adj.nonmanifold_edges.shape[0] and not allow_nonmanifold:
-        e = adj.nonmanifold_edges[0]
-        raise MeshError(f"mesh {name}: {adj.nonmanifold_edges.shape[0]} non-manifold edges "
-                        f"(shared by 3+ faces; first: vertices {e[0]}-{e[1]}); pymeshlab's "
-                        "curvature filter refuses such meshes; pass repair=True to repair a copy "
-                        "with meshing_repair_non_manifold_edges")
-    return MeshCheck(v, f, adj, areas, scale)
-
-
-@dataclass(frozen=True)
 class MeshReport:
     """What ``meshlab-spectral info`` prints about a mesh."""
 
@@ -154,6 +93,7 @@ class MeshReport:
     n_nonmanifold_edges: int
     n_zero_area_faces: int
     n_unreferenced_vertices: int
+    repairs: tuple
     problems: tuple
 
     def as_dict(self):
@@ -161,33 +101,34 @@ class MeshReport:
 
 
 def mesh_report(vertices, faces, name="input"):
-    """Describe a mesh and list what would block segmentation (never raises on geometry).
+    """Describe a mesh: counts, and what segmentation would repair or refuse (never raises).
 
     Returns
     -------
-    MeshReport
+    MeshReport; ``repairs`` says what the working copy would fix, ``problems``
+    what makes segmentation impossible.
     """
     from scipy.sparse.csgraph import connected_components
 
     from .dual_graph import similarity_matrix
+    from .repair import prepare_mesh
 
-    problems = []
     try:
         v, f = check_arrays(vertices, faces, name)
     except MeshError as exc:
         v = np.asarray(vertices)
         return MeshReport(int(v.shape[0]) if v.ndim == 2 else 0, int(np.asarray(faces).size // 3),
-                          0, 0, 0, 0, 0, (str(exc),))
-    areas = face_areas(v, f)
+                          0, 0, 0, 0, 0, (), (str(exc),))
+    areas = face_areas(v * unit_scale(v), f)
     zero = int((areas <= 1e-14 * max(areas.sum(), np.finfo(float).tiny)).sum())
     adj = face_adjacency(f)
     a = similarity_matrix(adj, np.ones(adj.pairs.shape[0]), f.shape[0])
     n_comp = connected_components(a, directed=False)[0]
-    unref = int(v.shape[0] - np.unique(f).size)
-    if zero:
-        problems.append(f"{zero} zero-area faces")
-    if adj.nonmanifold_edges.shape[0]:
-        problems.append(f"{adj.nonmanifold_edges.shape[0]} non-manifold edges "
-                        "(the curvature filter refuses them; use repair=True)")
+    unref = int(v.shape[0] - np.flatnonzero(np.bincount(f.ravel(), minlength=v.shape[0])).size)
+    repairs, problems = (), ()
+    try:
+        repairs = tuple(prepare_mesh(v, f, name).notes)
+    except MeshError as exc:
+        problems = (str(exc),)
     return MeshReport(int(v.shape[0]), int(f.shape[0]), int(n_comp), int(adj.n_boundary_edges),
-                      int(adj.nonmanifold_edges.shape[0]), zero, unref, tuple(problems))
+                      int(adj.nonmanifold_edges.shape[0]), zero, unref, repairs, problems)

@@ -17,13 +17,13 @@ import scipy.sparse as sp
 from . import dual_graph as dg
 from . import shape_index as shp
 from .coarsen import aggregate_graph, coarsen_graph
-from ..errors import ParameterError
-from .mesh_checks import check_mesh
+from ..errors import MeshError, ParameterError
 from .presets import DEFAULT_PRESET, resolve_options
 from .recursive import Hierarchy, canonical_labels, recursive_bisection
 from .refine import merge_fragments, refine_boundaries
+from .repair import prepare_mesh
 
-__all__ = ["Segmentation", "segment", "smooth_face_values"]
+__all__ = ["Segmentation", "segment", "segment_prepared", "smooth_face_values"]
 
 
 @dataclass
@@ -44,6 +44,7 @@ class Segmentation:
     timings : dict, wall seconds per stage (``eigen`` = the eigensolves,
         ``cuts`` = the rest of the recursion).
     cpu_timings : dict, CPU seconds per stage (same keys).
+    notes : list of str, defects found in the input and what was done about them.
     """
 
     labels: np.ndarray
@@ -56,6 +57,7 @@ class Segmentation:
     timings: dict = field(default_factory=dict)
     cpu_timings: dict = field(default_factory=dict)
     postprocess: object = field(default=None, repr=False)
+    notes: list = field(default_factory=list)
 
     @property
     def n_segments(self):
@@ -116,48 +118,43 @@ class _Stopwatch:
         self._t, self._c = t, c
 
 
-def _check_n_segments(n_segments, n_faces):
-    if n_segments is None:
-        return None
-    if isinstance(n_segments, bool) or not isinstance(n_segments, (int, np.integer)):
-        raise ParameterError(f"n_segments must be an integer or None, got {n_segments!r}")
-    if not 1 <= n_segments <= n_faces:
-        raise ParameterError(f"n_segments={n_segments} must be between 1 and the number of "
-                             f"faces ({n_faces})")
-    return int(n_segments)
-
-
 def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, seed=0,
-            name="input", allow_nonmanifold=False, progress=None, checked=None,
-            face_groups=None, threads=1, **options):
+            name="input", progress=None, prepared=None, face_groups=None, threads=1,
+            repair=True, **options):
     """Segment a triangle mesh into parts by recursive spectral Cheeger cuts.
+
+    Ordinary defects (duplicate vertices, unwelded seams, zero-area and
+    duplicate faces, inconsistent orientation, non-manifold edges) are handled
+    on a working copy (:func:`~.repair.prepare_mesh`); every input face gets a
+    label, in the input's order, and ``Segmentation.notes`` says what was
+    found and done.
 
     Parameters
     ----------
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array
     k1, k2 : (n_vertices,) float arrays
-        Principal curvatures per vertex, in any order (sorted here), with
-        pymeshlab's sign convention (positive mean curvature on a convex
+        Principal curvatures per input vertex, in any order (sorted here),
+        with pymeshlab's sign convention (positive mean curvature on a convex
         sphere with outward normals).
     n_segments : int, optional
         Number of segments; ``None`` lets the stopping rule decide.
-    preset : str, see :data:`meshlab_spectral.presets.PRESETS`.
+    preset : str, see :data:`meshlab_spectral.core.presets.PRESETS`.
     seed : int, seed of every random start vector.
     name : str, the mesh's name in error messages.
-    allow_nonmanifold : bool, accept non-manifold edges (they link no faces).
     progress : callable(n_done, n_total), optional.
-    checked : MeshCheck, optional
-        What :func:`meshlab_spectral.core.mesh_checks.check_mesh` returned for
-        these very arrays (verified), so a caller that had to validate first
-        does not pay for it twice.
+    prepared : PreparedMesh, optional
+        :func:`~.repair.prepare_mesh` of these very arrays (verified), so a
+        caller that prepared the mesh first does not pay for it twice.
     face_groups : (n_faces,) int array, optional
-        Faces that must share a label (the triangles of one input polygon):
-        each group takes the label covering most of its area.
+        Faces that must share a label (the triangles of one input polygon).
     threads : int or None
         BLAS/OpenMP threads during the call (restored afterwards); None leaves
         the caller's setting. 1 is the fastest for these small dense and sparse
         solves, and does not slow down 10x or more on a busy machine.
+    repair : bool
+        False refuses a mesh with defects (a MeshError listing them) instead
+        of handling them.
     **options : overrides of the preset's values (see ``OPTION_DOCS``).
 
     Returns
@@ -165,29 +162,61 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
     Segmentation
     """
     params = resolve_options(preset, options)
+    if prepared is None:
+        prepared = prepare_mesh(vertices, faces, name)
+    elif not prepared.matches(vertices, faces):
+        raise ParameterError(f"mesh {name}: prepared= was made from other arrays")
+    k1 = np.asarray(k1, np.float64)
+    k2 = np.asarray(k2, np.float64)
+    nv = np.asarray(vertices).shape[0]
+    if k1.shape != (nv,) or k2.shape != (nv,):
+        raise ParameterError(f"mesh {name}: curvature arrays must have shape ({nv},), "
+                             f"got {k1.shape} and {k2.shape}")
+    k1w, k2w = prepared.working_curvatures(k1, k2)
+    return segment_prepared(prepared, k1w, k2w, n_segments, preset, seed=seed, name=name,
+                            progress=progress, face_groups=face_groups, threads=threads,
+                            repair=repair, **params)
+
+
+def segment_prepared(prepared, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, seed=0,
+                     name="input", progress=None, face_groups=None, threads=1, repair=True,
+                     **options):
+    """:func:`segment` on a working copy, with curvatures per *working* vertex.
+
+    The host layer computes curvatures on ``prepared.vertices`` and
+    ``prepared.faces`` directly (pymeshlab needs the repaired copy anyway)
+    and calls this. Parameters as :func:`segment`; ``face_groups`` is per
+    input face.
+    """
+    params = resolve_options(preset, options)
+    if not repair and prepared.has_defects:
+        raise MeshError(f"mesh {name}: " + "; ".join(prepared.notes)
+                        + " (repair=False / --strict refuses such meshes)")
     if threads is None:
-        return _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name,
-                        allow_nonmanifold, progress, checked, face_groups)
+        return _segment(prepared, k1, k2, n_segments, preset, params, seed, name, progress,
+                        face_groups)
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=int(threads)):
-        return _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name,
-                        allow_nonmanifold, progress, checked, face_groups)
+        return _segment(prepared, k1, k2, n_segments, preset, params, seed, name, progress,
+                        face_groups)
 
 
-def _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name, allow_nonmanifold,
-             progress, checked, face_groups):
+def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, face_groups):
     watch = _Stopwatch()
-    if checked is None:
-        checked = check_mesh(vertices, faces, name, allow_nonmanifold=allow_nonmanifold)
-    elif not checked.matches(vertices, faces):
-        raise ParameterError(f"mesh {name}: checked= was made for other arrays")
-    f, adj, areas, unit = checked.faces, checked.adjacency, checked.areas, checked.scale
+    f, adj, areas, unit = prep.faces, prep.adjacency, prep.areas, prep.scale
     # Work on the mesh scaled by a power of two (exact; see unit_scale): lengths
     # and areas cannot overflow, and every result is independent of the scale.
-    v = checked.vertices * unit
+    v = prep.vertices * unit
     n_faces = f.shape[0]
-    n_segments = _check_n_segments(n_segments, n_faces)
+    if n_segments is not None and not (isinstance(n_segments, (int, np.integer))
+                                       and not isinstance(n_segments, bool)):
+        raise ParameterError(f"n_segments must be an integer or None, got {n_segments!r}")
+    if n_segments is not None and not 1 <= n_segments <= n_faces:
+        extra = (f" (of its {prep.n_input_faces} faces, {prep.n_input_faces - n_faces} have no "
+                 "area or repeat another)" if n_faces < prep.n_input_faces else "")
+        raise ParameterError(f"n_segments={n_segments} must be between 1 and the number of "
+                             f"faces ({n_faces}){extra}")
     k1 = np.asarray(k1, np.float64)
     k2 = np.asarray(k2, np.float64)
     if k1.shape != (v.shape[0],) or k2.shape != (v.shape[0],):
@@ -195,6 +224,12 @@ def _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name, al
                              f"got {k1.shape} and {k2.shape}")
     if not (np.all(np.isfinite(k1)) and np.all(np.isfinite(k2))):
         raise ParameterError(f"mesh {name}: curvature arrays contain NaN or inf")
+    if face_groups is not None:
+        face_groups = np.asarray(face_groups, np.int64)
+        if face_groups.shape != (prep.n_input_faces,):
+            raise ParameterError(f"mesh {name}: face_groups has shape {face_groups.shape}, "
+                                 f"expected ({prep.n_input_faces},)")
+        face_groups = face_groups[prep.input_face]
     watch.lap("checks")
 
     # Curvatures (1 / length) in the units of the scaled mesh.
@@ -234,11 +269,7 @@ def _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name, al
     # exactly as in coarsening), and labels are projected back to faces.
     base, base_area, base_volume, base_faces, groups = a, areas, volume, None, None
     if face_groups is not None:
-        groups = np.asarray(face_groups, np.int64)
-        if groups.shape != (n_faces,):
-            raise ParameterError(f"mesh {name}: face_groups has shape {groups.shape}, expected "
-                                 f"({n_faces},)")
-        groups = np.unique(groups, return_inverse=True)[1].ravel()
+        groups = np.unique(face_groups, return_inverse=True)[1].ravel()
         m = int(groups.max()) + 1
         face_volume = np.asarray(a.sum(axis=1)).ravel() if volume is None else volume
         base = aggregate_graph(a, groups, m)
@@ -269,26 +300,30 @@ def _segment(vertices, faces, k1, k2, n_segments, preset, params, seed, name, al
     post = _Postprocess(base, base_area, int(params["refine_rounds"]),
                         float(params["min_fragment_fraction"]) if n_segments is None else 0.0,
                         enabled=bool(params["refine_rounds"]) or coarse is not None
-                        or params["min_fragment_fraction"] > 0, project=groups)
+                        or params["min_fragment_fraction"] > 0, project=groups,
+                        partner=prep.partner)
     labels = post(hier.labels())
     watch.lap("refine")
     # The eigensolves are part of "cuts"; report them as their own stage.
     for into, spent in ((watch.wall, hier.solve_seconds[0]), (watch.cpu, hier.solve_seconds[1])):
         into["eigen"] = spent
         into["cuts"] = max(into["cuts"] - spent, 0.0)
-    return Segmentation(labels=labels, shape_index=si, curvedness=curv * unit, flat=flat,
-                        hierarchy=hier, preset=preset, params=params, timings=watch.wall,
-                        cpu_timings=watch.cpu, postprocess=post)
+    back = prep.partner  # per input face
+    return Segmentation(labels=labels, shape_index=si[back], curvedness=(curv * unit)[back],
+                        flat=flat[back], hierarchy=hier, preset=preset, params=params,
+                        timings=watch.wall, cpu_timings=watch.cpu, postprocess=post,
+                        notes=list(prep.notes))
 
 
 class _Postprocess:
     """Boundary refinement + fragment merging applied to every level read off, on the
     graph the recursion ran on (faces, or polygons); ``project`` maps its nodes to faces."""
 
-    def __init__(self, adjacency, areas, rounds, min_fraction, enabled, project=None):
+    def __init__(self, adjacency, areas, rounds, min_fraction, enabled, project=None,
+                 partner=None):
         self.adjacency, self.areas = adjacency, areas
         self.rounds, self.min_fraction, self.enabled = rounds, min_fraction, enabled
-        self.project = project
+        self.project, self.partner = project, partner
 
     def __call__(self, labels):
         lab = labels
@@ -296,5 +331,8 @@ class _Postprocess:
             lab = refine_boundaries(self.adjacency, lab, self.rounds) if self.rounds else lab
             lab = merge_fragments(self.adjacency, lab, self.areas, self.min_fraction)
         if self.project is not None:
-            lab = canonical_labels(np.asarray(lab)[self.project])
-        return lab
+            lab = np.asarray(lab)[self.project]
+        if self.partner is not None:
+            lab = np.asarray(lab)[self.partner]  # working faces -> every input face
+        return canonical_labels(lab) if self.project is not None or self.partner is not None \
+            else lab

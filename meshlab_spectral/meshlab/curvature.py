@@ -219,10 +219,7 @@ def _filter_values(cv, cf, method, repair, name):
             ka, kb = vals
     except _exceptions() as exc:
         msg = str(exc).strip().replace("\n", " ")
-        hint = ""
-        if "manifold" in msg:
-            hint = "; pass repair=True to compute curvature on a repaired copy"
-        raise MeshError(f"mesh {name}: pymeshlab curvature filter failed: {msg}{hint}") from None
+        raise MeshError(f"mesh {name}: pymeshlab curvature filter failed: {msg}") from None
     return ka, kb, ms.current_mesh().vertex_matrix()
 
 

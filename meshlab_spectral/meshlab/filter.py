@@ -17,17 +17,20 @@ used for all three. The names actually used are returned.
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.mesh_checks import check_mesh
 from ..core.presets import DEFAULT_PRESET
-from ..core.segmentation import Segmentation, segment
+from ..core.repair import prepare_mesh
+from ..core.segmentation import Segmentation, segment_prepared
 from ..errors import MeshError, ParameterError
 from .curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures
 from .io import _exceptions, _pymeshlab, load_meshset, mesh_arrays, save_meshset
+
+log = logging.getLogger("meshlab_spectral")
 
 __all__ = [
     "CURVATURE_METHODS",
@@ -61,17 +64,24 @@ def _resolve_source(source, name=None):
 
 
 def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
-                    curvature_method=DEFAULT_CURVATURE_METHOD, repair=False, seed=0,
+                    curvature_method=DEFAULT_CURVATURE_METHOD, repair=True, seed=0,
                     progress=None, face_groups=None, name=None, threads=1, **options):
     """Segment the current mesh of a MeshSet (or a Mesh, or a file) without changing it.
+
+    Defects are handled on a working copy (:func:`~meshlab_spectral.core.repair.prepare_mesh`):
+    duplicate vertices and unwelded seams are welded, zero-area and duplicate
+    faces take a neighbour's label, faces are oriented consistently, and the
+    curvature filter runs on a copy split at non-manifold edges (pymeshlab
+    refuses those). Every face of the mesh gets a label; ``notes`` says what
+    was done.
 
     Parameters
     ----------
     source : pymeshlab.MeshSet, pymeshlab.Mesh or path
     n_segments : int or None (automatic stopping)
     preset : str
-    curvature_method : str, one of :data:`CURVATURE_METHODS`.
-    repair : bool, tolerate non-manifold edges (see :func:`principal_curvatures`).
+    curvature_method : str, one of :data:`CURVATURE_METHODS` or a short name.
+    repair : bool, False refuses a mesh with defects instead (strict mode).
     seed : int
     progress : callable(n_done, n_total), optional.
     face_groups : (n_faces,) int array, optional; faces that share a label (the
@@ -88,17 +98,23 @@ def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
 
     ms, name = _resolve_source(source, name)
     v, f = mesh_arrays(ms.current_mesh(), name)
-    # Full checks before any filter: pymeshlab's curvature filter aborts the
+    # The working copy before any filter: pymeshlab's curvature filter aborts the
     # process (double free) on zero-area faces and refuses non-manifold edges.
     t, c = time.perf_counter(), time.process_time()
-    checked = check_mesh(v, f, name, allow_nonmanifold=repair)
+    prep = prepare_mesh(v, f, name)
+    if not repair and prep.has_defects:
+        raise MeshError(f"mesh {name}: " + "; ".join(prep.notes)
+                        + " (repair=False / --strict refuses such meshes)")
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
-    k1, k2 = principal_curvatures(v, f, curvature_method, name=name, repair=repair)
+    k1, k2 = principal_curvatures(prep.vertices, prep.faces, curvature_method, name=name,
+                                  repair=prep.n_nonmanifold_edges > 0)
     t_curv, c_curv = time.perf_counter() - t, time.process_time() - c
-    seg = segment(v, f, k1, k2, n_segments=n_segments, preset=preset, seed=seed, name=name,
-                  allow_nonmanifold=repair, progress=progress, checked=checked,
-                  face_groups=face_groups, threads=threads, **options)
+    seg = segment_prepared(prep, k1, k2, n_segments=n_segments, preset=preset, seed=seed,
+                           name=name, progress=progress, face_groups=face_groups,
+                           threads=threads, **options)
+    for note in seg.notes:
+        log.info("%s: %s", name, note)
     seg.timings = {"curvature": t_curv, **seg.timings}
     seg.cpu_timings = {"curvature": c_curv, **seg.cpu_timings}
     seg.timings["checks"] += t_chk
@@ -207,7 +223,7 @@ class ApplyResult:
 
 def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
           color=True, quality=True, split_layers=False, curvature_method=DEFAULT_CURVATURE_METHOD,
-          repair=False, seed=0, progress=None, face_groups=None, name=None, threads=1,
+          repair=True, seed=0, progress=None, face_groups=None, name=None, threads=1,
           **options):
     """Segment the current mesh of ``ms`` and write the result back into it.
 

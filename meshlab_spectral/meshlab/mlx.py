@@ -61,7 +61,7 @@ PACKAGE_FILTERS = {
         "SplitLayers": ("RichBool", False),
         "Color": ("RichBool", True),
         "Quality": ("RichBool", True),
-        "Repair": ("RichBool", False),
+        "Repair": ("RichBool", True),
         "Seed": ("RichInt", 0),
         **{name: (None, None) for name in OPTION_DOCS},
     },
@@ -641,7 +641,7 @@ def _segment_arguments(step):
         kw["curvature_method"] = resolve_curvature_method(p["CurvatureMethod"])
     return dict(n_segments=p.get("Segments", 0) or None, attribute=p.get("Attribute", "segment"),
                 split_layers=p.get("SplitLayers", False), color=p.get("Color", True),
-                quality=p.get("Quality", True), repair=p.get("Repair", False),
+                quality=p.get("Quality", True), repair=p.get("Repair", True),
                 seed=p.get("Seed", 0), **kw)
 
 

@@ -180,7 +180,7 @@ def _segment_file(path, outputs, params):
     t = time.perf_counter()
     lm = load_mesh_file(path)
     res = apply(lm.meshset, n_segments=params.get("n_segments"), preset=params["preset"],
-                curvature_method=params["curvature_method"], repair=params.get("repair", False),
+                curvature_method=params["curvature_method"], repair=params.get("repair", True),
                 seed=params.get("seed", 0), face_groups=lm.face_of_triangle,
                 **params.get("options", {}))
     written = []
@@ -200,7 +200,7 @@ def normalize_params(params):
     from ..meshlab.curvature import DEFAULT_CURVATURE_METHOD, resolve_curvature_method
 
     p = {"n_segments": None, "preset": DEFAULT_PRESET,
-         "curvature_method": DEFAULT_CURVATURE_METHOD, "repair": False, "seed": 0, "options": {}}
+         "curvature_method": DEFAULT_CURVATURE_METHOD, "repair": True, "seed": 0, "options": {}}
     unknown = set(params) - set(p)
     if unknown:
         raise ParameterError(f"unknown batch parameter(s) {sorted(unknown)}; valid: {sorted(p)}")

@@ -1,0 +1,371 @@
+"""Ordinary mesh defects, handled on a private working copy (numpy/scipy only).
+
+Meshes as users find them have duplicate vertices, unwelded seams,
+zero-area and duplicate faces, inconsistently oriented faces, non-manifold
+edges and specks. :func:`prepare_mesh` turns the input into a *working mesh*
+the segmentation can use, and remembers how to give every input face a
+label in the input's own order:
+
+1. **Weld**: vertices at exactly the same position are merged (unwelded
+   patches, triangle soups), then boundary vertices closer than
+   ``weld_tolerance`` times the bounding-box diagonal (seams written with
+   rounding noise).
+2. **Degenerate faces** (zero area, or two corners at one vertex after
+   welding) and **duplicate faces** (the same three vertices twice) leave the
+   working mesh; each takes the label of the working face it shares most
+   vertices with (or the nearest one).
+3. **Orientation**: faces are flipped so that each connected component is
+   consistently oriented (a breadth-first walk over manifold edges); a
+   closed component is then turned outward (positive signed volume), an open
+   one keeps the orientation of most of its input area.
+4. **Non-manifold edges** stay (the dual graph links every pair of faces
+   around them); the curvature filter gets a copy split at them.
+5. **Unreferenced vertices** are ignored.
+
+Each step that changed something adds a sentence to ``notes``. Only a mesh
+with nothing to segment (no faces, or no face with area) is an error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import MeshError
+from .dual_graph import face_adjacency
+from .mesh_checks import check_arrays, unit_scale
+from .shape_index import face_areas
+
+__all__ = ["PreparedMesh", "prepare_mesh", "WELD_TOLERANCE"]
+
+#: Boundary vertices closer than this fraction of the bounding-box diagonal are welded.
+WELD_TOLERANCE = 1e-7
+
+
+@dataclass
+class PreparedMesh:
+    """The working copy of a mesh and the way back to the input's faces.
+
+    Attributes
+    ----------
+    vertices : (n_working_vertices, 3) float64 array, input units.
+    faces : (n_working_faces, 3) int64 array, consistently oriented.
+    input_face : (n_working_faces,) int64 array, the input face of each working face.
+    vertex_map : (n_input_vertices,) int64 array, working vertex of each input
+        vertex (-1 for unreferenced ones).
+    n_input_faces : int
+    partner : (n_input_faces,) int64 array, for every input face the working
+        face whose label it takes (itself for faces kept).
+    flipped : (n_working_faces,) bool array, faces whose orientation was reversed.
+    n_nonmanifold_edges : int
+    adjacency : FaceAdjacency of the working faces.
+    areas : (n_working_faces,) float64 array, areas of the working mesh scaled by ``scale``.
+    scale : float, power of two bringing the largest coordinate into [0.5, 1)
+        (:func:`~.mesh_checks.unit_scale`): the units the core computes in.
+    defects : dict, what was found: ``welded``, ``degenerate``, ``duplicate``,
+        ``flipped``, ``nonmanifold``, ``unorientable`` (counts; 0 = none).
+    notes : list of str, what was found and done, one sentence each.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    input_face: np.ndarray
+    vertex_map: np.ndarray
+    n_input_faces: int
+    partner: np.ndarray
+    flipped: np.ndarray
+    n_nonmanifold_edges: int
+    adjacency: object = None
+    areas: np.ndarray = None
+    scale: float = 1.0
+    defects: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    source: tuple = field(default=None, repr=False)
+
+    @property
+    def n_faces(self):
+        return int(self.faces.shape[0])
+
+    @property
+    def has_defects(self):
+        return any(self.defects.values())
+
+    def matches(self, vertices, faces):
+        """Whether this working copy was made from these very arrays."""
+        v0, f0 = self.source
+        v, f = np.asarray(vertices), np.asarray(faces)
+        return (v is v0 and f is f0) or (v.shape == v0.shape and f.shape == f0.shape
+                                         and np.array_equal(f, f0) and np.array_equal(v, v0))
+
+    def working_curvatures(self, k1, k2):
+        """Per-input-vertex principal curvatures moved to the working vertices.
+
+        Where the faces around a working vertex were mostly flipped, the sign of
+        the curvature measured on the input's orientation is reversed too.
+        """
+        a, b = self.working_values(k1), self.working_values(k2)
+        n = self.vertices.shape[0]
+        votes = np.bincount(self.faces.ravel(), weights=np.repeat(np.where(self.flipped, 1.0, -1.0), 3),
+                            minlength=n)
+        turn = votes > 0
+        return np.where(turn, -b, a), np.where(turn, -a, b)
+
+    def input_labels(self, labels):
+        """Labels of the input faces from labels of the working faces, shape (n_input_faces,)."""
+        return np.asarray(labels)[self.partner]
+
+    def working_values(self, values):
+        """Per-input-vertex values (e.g. curvatures) moved to the working vertices
+        (the mean over the input vertices welded into each)."""
+        values = np.asarray(values, np.float64)
+        ok = self.vertex_map >= 0
+        n = self.vertices.shape[0]
+        total = np.bincount(self.vertex_map[ok], weights=values[ok], minlength=n)
+        count = np.bincount(self.vertex_map[ok], minlength=n)
+        return total / np.maximum(count, 1)
+
+
+def prepare_mesh(vertices, faces, name="input", weld_tolerance=WELD_TOLERANCE):
+    """Make the working copy of a triangle mesh (see the module doc).
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array
+    name : str, the mesh's name in messages.
+    weld_tolerance : float, boundary welding distance as a fraction of the
+        bounding-box diagonal (0 = exact welding only).
+
+    Returns
+    -------
+    PreparedMesh
+
+    Raises
+    ------
+    MeshError when there is nothing to segment (no faces, no area) or the
+    arrays are invalid (indices out of range, NaN/inf coordinates).
+    """
+    v, f = check_arrays(vertices, faces, name)
+    notes = []
+    n_in = f.shape[0]
+    used = _used(f, v.shape[0])
+    if used.size < v.shape[0]:
+        notes.append(f"{v.shape[0] - used.size} unreferenced vertices ignored")
+
+    # 1. Weld exact duplicates, then near-coincident boundary vertices.
+    rep = _weld_exact(v, used)
+    n_exact = used.size - np.unique(rep[used]).size
+    rep = _weld_boundary(v, f, rep, weld_tolerance)
+    n_welded = used.size - np.unique(rep[used]).size
+    if n_welded:
+        extra = n_welded - n_exact
+        notes.append(f"{n_welded} vertices welded to coincident ones ({n_exact} exact duplicates"
+                     + (f", {extra} boundary vertices within {weld_tolerance:g} of the diagonal"
+                        if extra else "") + "): unwelded seams and duplicate vertices joined")
+    wf = rep[f]
+
+    # 2. Degenerate and duplicate faces leave the working mesh.
+    scale = unit_scale(v)
+    areas = face_areas(v * scale, wf)
+    total = areas.sum()
+    if not np.isfinite(total) or total <= 0:
+        raise MeshError(f"mesh {name}: its {n_in} faces have no area: nothing to segment")
+    repeated = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
+    degenerate = repeated | (areas <= 1e-14 * total)
+    key = np.sort(wf, axis=1)
+    order = np.lexsort((np.arange(n_in), key[:, 2], key[:, 1], key[:, 0]))
+    ks = key[order]
+    dup_sorted = np.zeros(n_in, bool)
+    dup_sorted[1:] = np.all(ks[1:] == ks[:-1], axis=1)
+    duplicate = np.zeros(n_in, bool)
+    duplicate[order] = dup_sorted
+    duplicate &= ~degenerate
+    keep = ~(degenerate | duplicate)
+    if degenerate.any():
+        notes.append(f"{int(degenerate.sum())} of {n_in} faces have zero area; they take the "
+                     "label of a neighbouring face")
+    if duplicate.any():
+        notes.append(f"{int(duplicate.sum())} duplicate faces (the same three vertices twice); "
+                     "they take the label of their twin")
+    kept = np.flatnonzero(keep)
+    wf = wf[kept]
+
+    # Compact the working vertices.
+    wv_ids = _used(wf, v.shape[0])
+    new_id = np.full(v.shape[0], -1, np.int64)
+    new_id[wv_ids] = np.arange(wv_ids.size)
+    wf = new_id[wf]
+    wv = v[wv_ids]
+    vertex_map = np.where(rep >= 0, new_id[np.maximum(rep, 0)], -1)
+
+    # 3. Consistent orientation, outward on closed components.
+    adj = face_adjacency(wf)
+    wf, flipped, orient_notes = _orient(wv * scale, wf, adj)
+    notes += orient_notes
+    n_nm = int(adj.nonmanifold_edges.shape[0])
+    if n_nm:
+        notes.append(f"{n_nm} non-manifold edges (3 or more faces): the faces around each are "
+                     "linked pairwise, and curvature is computed on a copy split at them")
+
+    partner = np.empty(n_in, np.int64)
+    partner[kept] = np.arange(kept.size)
+    lost = np.flatnonzero(~keep)
+    if lost.size:
+        partner[lost] = _partners(v, rep[f], lost, wf, new_id[rep[f][lost]], wv)
+    defects = {"welded": int(n_welded), "degenerate": int(degenerate.sum()),
+               "duplicate": int(duplicate.sum()), "flipped": int(flipped.sum()),
+               "nonmanifold": n_nm, "unorientable": int(any("cannot be oriented" in x for x in notes))}
+    return PreparedMesh(vertices=wv, faces=wf, input_face=kept, vertex_map=vertex_map,
+                        n_input_faces=n_in, partner=partner, flipped=flipped,
+                        n_nonmanifold_edges=n_nm, adjacency=adj,
+                        areas=face_areas(wv * scale, wf), scale=scale, defects=defects,
+                        notes=notes, source=(vertices, faces))
+
+
+def _used(indices, n):
+    """Sorted distinct values of an index array (bincount: faster than unique)."""
+    return np.flatnonzero(np.bincount(np.asarray(indices).ravel(), minlength=n))
+
+
+def _weld_exact(v, used):
+    """Representative vertex of each input vertex: the first one at the same position."""
+    rep = np.full(v.shape[0], -1, np.int64)
+    pts = v[used]
+    order = np.lexsort((used, pts[:, 2], pts[:, 1], pts[:, 0]))
+    sp_ = pts[order]
+    new = np.ones(order.size, bool)
+    new[1:] = np.any(sp_[1:] != sp_[:-1], axis=1)
+    group_first = used[order][new]  # the smallest id of each position (ids sorted within ties)
+    rep[used[order]] = group_first[np.cumsum(new) - 1]
+    return rep
+
+
+def _weld_boundary(v, f, rep, tolerance):
+    """Also merge boundary vertices (after exact welding) within ``tolerance`` x diagonal."""
+    if tolerance <= 0:
+        return rep
+    wf = rep[f]
+    boundary = _used(face_adjacency(wf).boundary_edges, v.shape[0])
+    if boundary.size < 2:
+        return rep
+    from scipy.spatial import cKDTree
+
+    diag = float(np.linalg.norm(np.ptp(v[_used(wf, v.shape[0])], axis=0)))
+    pairs = cKDTree(v[boundary]).query_pairs(tolerance * diag, output_type="ndarray")
+    if pairs.size == 0:
+        return rep
+    n = boundary.size
+    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    first = np.full(comp.max() + 1, -1, np.int64)
+    first[comp[::-1]] = boundary[::-1]  # the smallest vertex id of each group
+    lookup = np.arange(v.shape[0])
+    lookup[boundary] = first[comp]
+    return np.where(rep >= 0, lookup[np.maximum(rep, 0)], -1)
+
+
+def _edge_direction(faces, pairs, edges):
+    """For each pair, whether face 0 (resp. 1) walks the shared edge from edges[:, 0] to [:, 1]."""
+    def forward(fi):
+        ff = faces[fi]
+        a, b = edges[:, 0], edges[:, 1]
+        return (((ff[:, 0] == a) & (ff[:, 1] == b)) | ((ff[:, 1] == a) & (ff[:, 2] == b))
+                | ((ff[:, 2] == a) & (ff[:, 0] == b)))
+    return forward(pairs[:, 0]), forward(pairs[:, 1])
+
+
+def _orient(v, f, adj):
+    """Flip faces to a consistent orientation per component (module doc, step 3)."""
+    n = f.shape[0]
+    p = adj.pairs
+    d0, d1 = _edge_direction(f, p, adj.edges)
+    # Consistent neighbours walk the shared edge in opposite directions.
+    same = d0 == d1
+    rows = np.concatenate([p[:, 0], p[:, 1]])
+    cols = np.concatenate([p[:, 1], p[:, 0]])
+    a = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    n_comp, comp = connected_components(a, directed=False)
+    notes = []
+    flip = np.zeros(n, bool)
+    if same.any():
+        flip = _parity_flips(n, rows, cols, np.concatenate([same, same]), comp, n_comp)
+        bad = (flip[p[:, 0]] ^ flip[p[:, 1]]) != same
+        if bad.any():
+            notes.append(f"{int(bad.sum())} edges cannot be oriented consistently (a "
+                         "Moebius-like component): orientation stays partly inconsistent there")
+    areas0 = face_areas(v, f)
+    f = np.where(flip[:, None], f[:, ::-1], f)
+    # Whole components: closed ones outward, open ones as most of their input area was.
+    is_open = np.bincount(comp[adj.boundary_faces], minlength=n_comp) > 0
+    tri = v[f]
+    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    volume = np.bincount(comp, weights=signed, minlength=n_comp)
+    flipped_area = np.bincount(comp, weights=areas0 * flip, minlength=n_comp)
+    comp_area = np.bincount(comp, weights=areas0, minlength=n_comp)
+    reverse = np.where(is_open, flipped_area > 0.5 * comp_area, volume < 0)
+    f = np.where(reverse[comp][:, None], f[:, ::-1], f)
+    flipped = flip ^ reverse[comp]
+    if flipped.any():
+        inward = int((~is_open & (volume < 0)).sum())
+        notes.append(f"{int(flipped.sum())} faces flipped to a consistent orientation"
+                     + (f" ({inward} closed component(s) were inside out)" if inward else ""))
+    return f, flipped, notes
+
+
+def _parity_flips(n, rows, cols, same, comp, n_comp):
+    """flip[j] = flip[parent] XOR same(parent, j) along a BFS tree of each component,
+    by pointer jumping (O(n log depth), vectorised)."""
+    from scipy.sparse.csgraph import breadth_first_order
+
+    g = sp.csr_matrix((same.astype(np.int8) + 1, (rows, cols)), shape=(n, n))  # +1: keep zeros
+    parent = np.arange(n)
+    roots = np.unique(comp, return_index=True)[1]
+    for r in roots:
+        _, pred = breadth_first_order(g, int(r), directed=False, return_predecessors=True)
+        hit = pred >= 0
+        parent[hit] = pred[hit]
+    par = np.asarray(g[parent, np.arange(n)]).ravel().astype(np.int8) - 1
+    par[parent == np.arange(n)] = 0
+    par = par.astype(bool)
+    anc = parent.copy()
+    while True:
+        up = anc[anc]
+        if np.array_equal(up, anc):
+            break
+        par = par ^ par[anc]
+        anc = up
+    return par
+
+
+def _partners(v, input_faces, lost, wf, lost_working_vertices, wv):
+    """Working face each lost input face takes its label from."""
+    n_w, nv = wf.shape[0], wv.shape[0]
+    inc = sp.csr_matrix((np.ones(wf.size), (np.repeat(np.arange(n_w), 3), wf.ravel())),
+                        shape=(n_w, nv)).T.tocsr()
+    out = np.full(lost.size, -1, np.int64)
+    lw = lost_working_vertices
+    ok = np.any(lw >= 0, axis=1)
+    if ok.any():
+        sel = np.flatnonzero(ok)
+        rows = np.repeat(np.arange(sel.size), 3)
+        cols = lw[sel].ravel()
+        good = cols >= 0
+        q = sp.csr_matrix((np.ones(int(good.sum())), (rows[good], cols[good])),
+                          shape=(sel.size, nv))
+        shared = (q @ inc).tocsr()
+        has = np.diff(shared.indptr) > 0
+        from .coarsen import row_argmax
+
+        best = row_argmax(shared)
+        out[sel[has]] = best[has]
+    missing = out < 0
+    if missing.any():
+        from scipy.spatial import cKDTree
+
+        centers = wv[wf].mean(axis=1)
+        _, near = cKDTree(centers).query(v[input_faces[lost[missing]]].mean(axis=1))
+        out[missing] = near
+    return out
