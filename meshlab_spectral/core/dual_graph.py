@@ -29,6 +29,9 @@ import scipy.sparse as sp
 
 __all__ = [
     "FaceAdjacency",
+    "FaceLinks",
+    "manifold_links",
+    "face_links",
     "face_adjacency",
     "face_normals",
     "dihedral_angles",
@@ -132,7 +135,7 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     ----------
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array
-    adjacency : FaceAdjacency
+    adjacency : FaceAdjacency, FaceLinks or an (n_pairs, 2) int array of face pairs.
     normals : (n_faces, 3) float array, optional
 
     Returns
@@ -143,7 +146,8 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     f = np.asarray(faces)
     if normals is None:
         normals = face_normals(v, f)
-    p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
+    pairs = adjacency.pairs if hasattr(adjacency, "pairs") else np.asarray(adjacency)
+    p, q = pairs[:, 0], pairs[:, 1]
     n1, n2 = normals[p], normals[q]
     cos = np.clip((n1 * n2).sum(axis=1), -1.0, 1.0)
     angle = np.arccos(cos)
@@ -152,6 +156,129 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     c2 = v[f[q]].mean(axis=1)
     side = ((c2 - c1) * n1).sum(axis=1)
     return np.where(side > 0, -angle, angle)
+
+
+#: Kinds of :class:`FaceLinks`.
+EDGE, FAN, NEAR, SPECK = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class FaceLinks:
+    """Face pairs the similarity graph connects, and what cutting each one costs.
+
+    Attributes
+    ----------
+    pairs : (n_links, 2) int64 array of face indices.
+    lengths : (n_links,) float64 array, the boundary length a cut through the
+        link stands for (the shared edge; sqrt of the smaller face's area for
+        links without an edge).
+    kind : (n_links,) int8 array: EDGE (a manifold edge), FAN (two faces around
+        a non-manifold edge), NEAR (faces of two components within reach of
+        each other), SPECK (a small component held by its nearest neighbour).
+    """
+
+    pairs: np.ndarray
+    lengths: np.ndarray
+    kind: np.ndarray
+
+
+def manifold_links(vertices, adjacency):
+    """The manifold edges of ``adjacency`` as FaceLinks (lengths of the shared edges)."""
+    v = np.asarray(vertices, np.float64)
+    e = adjacency.edges
+    length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) if e.size else np.zeros(0)
+    return FaceLinks(adjacency.pairs, length, np.zeros(adjacency.pairs.shape[0], np.int8))
+
+
+def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fraction=0.01,
+               scale=None):
+    """Manifold edges plus the links that keep a real-world mesh in one piece.
+
+    - FAN: every pair of faces around a non-manifold edge;
+    - NEAR: for every face whose nearest face in another connected component is
+      closer than ``proximity`` times the mesh's average radius, a link to it
+      (unwelded patches, a lid on a pot, a handle into a body);
+    - SPECK: each component smaller than ``speck_fraction`` of the area is
+      linked from every face to the nearest face outside it, at any distance,
+      so it never becomes a part of its own.
+
+    Parameters
+    ----------
+    vertices, faces : the working mesh.
+    adjacency : FaceAdjacency
+    areas : (n_faces,) float array
+    proximity : float, reach as a fraction of the average radius (0 = no NEAR links).
+    speck_fraction : float, area fraction below which a component is a speck (0 = none).
+    scale : float, the average radius (computed when omitted).
+
+    Returns
+    -------
+    FaceLinks
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    from .shape_index import mesh_scale
+
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces)
+    base = manifold_links(v, adjacency)
+    pairs, lengths, kinds = [base.pairs], [base.lengths], [base.kind]
+    # Fans around non-manifold edges.
+    for fan, edge in zip(adjacency.nonmanifold_faces or [], adjacency.nonmanifold_edges):
+        i, j = np.triu_indices(fan.size, 1)
+        pairs.append(np.stack([fan[i], fan[j]], axis=1))
+        lengths.append(np.full(i.size, np.linalg.norm(v[edge[0]] - v[edge[1]])))
+        kinds.append(np.full(i.size, FAN, np.int8))
+    n = f.shape[0]
+    p = np.concatenate(pairs)
+    a = similarity_matrix(FaceLinks(p, None, None), np.ones(p.shape[0]), n)
+    n_comp, comp = connected_components(a, directed=False)
+    if n_comp > 1 and (proximity > 0 or speck_fraction > 0):
+        centers = v[f].mean(axis=1)
+        radius = mesh_scale(v, f, areas) if scale is None else scale
+        comp_area = np.bincount(comp, weights=areas, minlength=n_comp)
+        speck = comp_area < speck_fraction * comp_area.sum()
+        if speck.all():
+            speck[:] = False  # nothing else to hold on to
+        d, j = _cross_component_nearest(centers, comp, n_comp)
+        ok = j >= 0
+        holds = ok & speck[comp]  # every face of a speck holds its nearest outside face
+        close = ok & ~holds & (d <= proximity * radius)
+        for idx, kind in ((np.flatnonzero(close), NEAR), (np.flatnonzero(holds), SPECK)):
+            if idx.size:
+                pairs.append(np.stack([idx, j[idx]], axis=1))
+                lengths.append(np.sqrt(np.minimum(areas[idx], areas[j[idx]])))
+                kinds.append(np.full(idx.size, kind, np.int8))
+    p = np.concatenate(pairs).astype(np.int64)
+    p.sort(axis=1)
+    return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds))
+
+
+def _cross_component_nearest(centers, comp, n_comp, exact_limit=50_000_000):
+    """For each face, distance to and index of the nearest face centroid in another
+    component: exact (a tree of the other components per component) unless
+    ``n_comp * n_faces`` exceeds ``exact_limit``, then among the 32 nearest."""
+    from scipy.spatial import cKDTree
+
+    n = centers.shape[0]
+    dist = np.full(n, np.inf)
+    idx = np.full(n, -1, np.int64)
+    if n_comp * n <= exact_limit:
+        for c in range(n_comp):
+            mine = comp == c
+            rest = np.flatnonzero(~mine)
+            if rest.size:
+                dist[mine], j = cKDTree(centers[rest]).query(centers[mine])
+                idx[mine] = rest[j]
+        return dist, idx
+    kk = min(32, n)
+    d, j = cKDTree(centers).query(centers, k=kk)
+    other = comp[j] != comp[:, None]
+    first = np.argmax(other, axis=1)
+    found = other[np.arange(n), first]
+    dist[found] = d[np.arange(n), first][found]
+    idx[found] = j[np.arange(n), first][found]
+    return dist, idx
 
 
 def in_band(si, band=HYPERBOLIC_BAND):
@@ -167,7 +294,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
     Parameters
     ----------
     si : (n_faces,) float array, shape index with NaN on flat faces.
-    adjacency : FaceAdjacency
+    adjacency : FaceAdjacency, FaceLinks or an (n_pairs, 2) array of face pairs.
     band : (float, float), the half-open band ``(lo, hi]``.
     rule : {"both", "either", "mean"}
         How the two faces' shape indices are read (see module doc).
@@ -177,7 +304,8 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
     -------
     (n_pairs,) float64 array of weights.
     """
-    p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
+    pairs = adjacency.pairs if hasattr(adjacency, "pairs") else np.asarray(adjacency)
+    p, q = pairs[:, 0], pairs[:, 1]
     if rule == "both":
         hyper = in_band(si[p], band) & in_band(si[q], band)
     elif rule == "either":
@@ -196,7 +324,9 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
 
     Parameters
     ----------
-    vertices, faces, adjacency, si : as in :func:`paper_weights`.
+    vertices, faces, si : as in :func:`paper_weights`.
+    adjacency : FaceAdjacency (its manifold edges) or FaceLinks (with
+        non-manifold fans, proximity and speck links, see :func:`face_links`).
     si_rule : {"both", "either", "mean", None}
         Shape-index rule; ``None`` switches the paper's factor off.
     band_weight : float, the factor for pairs in the band (the paper's 0.1).
@@ -214,19 +344,21 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     -------
     (n_pairs,) float64 array, all > 0.
     """
+    links = adjacency if isinstance(adjacency, FaceLinks) else manifold_links(vertices, adjacency)
     if si_rule is None:
-        w = np.ones(adjacency.pairs.shape[0])
+        w = np.ones(links.pairs.shape[0])
     else:
-        w = paper_weights(si, adjacency, band=band, rule=si_rule, low=band_weight, high=1.0)
+        w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
     if concavity or convexity:
-        theta = dihedral_angles(vertices, faces, adjacency, normals=normals)
+        theta = dihedral_angles(vertices, faces, links, normals=normals)
         scale = np.where(theta < 0, concavity, convexity)
         w = w * np.exp(-scale * np.abs(theta) / np.pi)
+    # A speck is held by its nearest component whatever the geometry between them.
+    w = np.where(links.kind == SPECK, 1.0, w)
     if edge_length:
-        v = np.asarray(vertices, np.float64)
-        length = np.linalg.norm(v[adjacency.edges[:, 0]] - v[adjacency.edges[:, 1]], axis=1)
-        mean = length.mean() if length.size else 1.0
-        w = w * (length / mean)
+        edge = links.kind == EDGE
+        mean = links.lengths[edge].mean() if edge.any() else 1.0
+        w = w * (links.lengths / mean)
     # Strictly positive weights keep the graph's connectivity intact.
     return np.maximum(w, 1e-12)
 
@@ -236,13 +368,14 @@ def similarity_matrix(adjacency, weights, n_faces):
 
     Parameters
     ----------
-    adjacency : FaceAdjacency
+    adjacency : FaceAdjacency or FaceLinks
     weights : (n_pairs,) float array
     n_faces : int
 
     Returns
     -------
-    scipy.sparse.csr_matrix, shape (n_faces, n_faces), float64.
+    scipy.sparse.csr_matrix, shape (n_faces, n_faces), float64 (weights of
+    repeated pairs add up).
     """
     p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
     rows = np.concatenate([p, q])

@@ -40,6 +40,9 @@ OPTION_DOCS = {
     "max_segments": "cap on the number of segments in automatic mode",
     "solver": "eigensolver: auto | dense | eigsh | lobpcg",
     "warm_start": "start each eigensolve from the parent's face weights",
+    "link_components": "link faces around non-manifold edges, nearby components and specks (see proximity, speck_fraction)",
+    "proximity": "link faces of different components closer than this fraction of the average radius",
+    "speck_fraction": "components below this fraction of the area hold on to their nearest neighbour (never a part)",
     "coarsen": "solve on a graph coarsened to about this many aggregates (0 = off)",
     "coarsen_above": "coarsen only meshes with more faces than this",
     "refine_rounds": "rounds of greedy boundary smoothing after the recursion (0 = off)",
@@ -70,6 +73,9 @@ PRESETS = {
         max_segments=64,
         solver="auto",
         warm_start=False,
+        link_components=False,
+        proximity=0.02,
+        speck_fraction=0.01,
         coarsen=0,
         coarsen_above=0,
         refine_rounds=0,
@@ -115,6 +121,9 @@ PRESETS["default"] = dict(
     # at about half the time, and its cost no longer grows with the number of faces.
     coarsen=3000,
     coarsen_above=5000,
+    # Real-world meshes: non-manifold fans, nearby components and specks are
+    # linked (README "Defects and components"); no development model has any.
+    link_components=True,
 )
 
 DEFAULT_PRESET = "default"
@@ -195,6 +204,9 @@ _CHECKS = {
     "max_segments": _number(1, integer=True),
     "solver": _choice("auto", "dense", "eigsh", "lobpcg"),
     "warm_start": _flag,
+    "link_components": _flag,
+    "proximity": _number(0),
+    "speck_fraction": _number(0, 0.5),
     "coarsen": _number(0, integer=True),
     "coarsen_above": _number(0, integer=True),
     "refine_rounds": _number(0, integer=True),

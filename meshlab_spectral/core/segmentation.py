@@ -247,11 +247,16 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     watch.lap("shape_index")
 
     rule = params["band_rule"]
-    w = dg.edge_weights(v, f, adj, si, si_rule=None if rule == "none" else rule,
+    if params["link_components"]:
+        links = dg.face_links(v, f, adj, areas, proximity=params["proximity"],
+                              speck_fraction=params["speck_fraction"], scale=scale)
+    else:
+        links = dg.manifold_links(v, adj)
+    w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
                         edge_length=params["edge_length"])
-    a = dg.similarity_matrix(adj, w, n_faces)
+    a = dg.similarity_matrix(links, w, n_faces)
     volume = None  # "degree": the weighted degree
     if params["volume"] == "area":
         # Scaled so that volumes are comparable with unit-weight degrees (3 per face).
