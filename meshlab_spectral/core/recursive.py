@@ -49,7 +49,8 @@ from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, node_volume
 from ..errors import ParameterError
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
 
-__all__ = ["HierarchyNode", "Split", "Hierarchy", "recursive_bisection", "best_cut"]
+__all__ = ["HierarchyNode", "Split", "Hierarchy", "Candidate", "CutRule", "Frontier",
+           "recursive_bisection", "best_cut"]
 
 
 @dataclass
@@ -164,14 +165,163 @@ def canonical_labels(labels):
 
 
 @dataclass
-class _Candidate:
-    mask: np.ndarray | None  # None: leaf cannot be split
+class Candidate:
+    """The cut a leaf would get if it were split next.
+
+    Attributes
+    ----------
+    mask : (n_leaf_nodes,) bool array (one side), or None when the leaf cannot be split.
+    ratio : float, generalised Cheeger ratio of the cut (0 for a component split).
+    score : float, the stopping statistic ``ratio * sqrt(leaf size)``.
+    cut : float, weight of the cut edges.
+    kind : "cut", "forced", "component" or "none".
+    y : (n_leaf_nodes,) float array, the sweep weight (warm start of the children).
+    fallback : a cut rejected for its too small side, used only when nothing
+        else can be split and a count must be reached.
+    """
+
+    mask: np.ndarray | None
     ratio: float
     score: float
     cut: float
     kind: str
     y: np.ndarray | None = None
-    fallback: np.ndarray | None = None  # a rejected (too small) cut, used only if nothing else splits
+    fallback: np.ndarray | None = None
+
+
+NO_CUT = Candidate(None, np.inf, np.inf, 0.0, "none")
+
+
+@dataclass
+class CutRule:
+    """How one leaf is cut: the spectral sweep and the limits on its sides.
+
+    Attributes are the parameters of :func:`best_cut` plus ``min_size`` (the
+    smallest side, in the unit of the node sizes: faces, or area fractions)
+    and ``forced_score``/``forced_balance`` (only with a target count; see
+    :func:`recursive_bisection`).
+    """
+
+    n_vectors: int = 2
+    solver: str = "auto"
+    seed: int = 0
+    multi_sweep: bool = False
+    normalize: bool = True
+    balance: float = 1.0
+    min_size: float = 1
+    forced_score: float = np.inf
+    forced_balance: float | None = None
+
+    def candidate(self, sub, area, volume, size, mass, initial, timer):
+        """The candidate cut of one connected leaf.
+
+        Parameters
+        ----------
+        sub : (n, n) csr_matrix, the leaf's subgraph (connected).
+        area, size : (n,) arrays of the leaf's nodes (size: faces or area fraction).
+        volume, mass : (n,) arrays or None (weighted degree).
+        initial : warm-start vector or None.
+        timer : list [wall, cpu] the eigensolve time is added to.
+        """
+        leaf_size = float(size.sum())
+        if leaf_size < 2 * self.min_size:
+            return NO_CUT
+        min_side = max(1, int(np.ceil(self.min_size * area.size / leaf_size)))
+        t_wall, t_cpu = time.perf_counter(), time.process_time()
+        mask, ratio, cut, y, forced = best_cut(
+            sub, n_vectors=self.n_vectors, solver=self.solver, seed=self.seed, volume=volume,
+            area=area, min_side=min_side, multi_sweep=self.multi_sweep, initial=initial,
+            normalize=self.normalize, balance=self.balance,
+            forced_ratio=self.forced_score / np.sqrt(leaf_size),
+            forced_balance=self.forced_balance, mass=mass)
+        timer[0] += time.perf_counter() - t_wall
+        timer[1] += time.process_time() - t_cpu
+        small = min(size[mask].sum(), size[~mask].sum())
+        fallback = None
+        if small < self.min_size:
+            fallback, mask = mask, None
+        return Candidate(mask, ratio, ratio * np.sqrt(leaf_size), cut,
+                         "forced" if forced else "cut", y, fallback)
+
+
+class Frontier:
+    """The leaves of a growing hierarchy, each with its (cached) candidate cut."""
+
+    def __init__(self, adjacency, area, volume, node_faces, rule, warm_start, size=None,
+                 mass=None):
+        self.a = adjacency
+        self.area, self.volume, self.node_faces = area, volume, node_faces
+        self.size = node_faces if size is None else size
+        self.mass = mass
+        self.rule, self.warm_start = rule, warm_start
+        n = adjacency.shape[0]
+        root = HierarchyNode(0, -1, np.arange(n, dtype=np.int64), float(area.sum()), 0)
+        self.hierarchy = Hierarchy(n_faces=int(node_faces.sum()), nodes=[root])
+        self.leaves = {0}
+        self._cands, self._subgraphs, self._parent_y = {}, {}, {}
+
+    def size_of(self, leaf):
+        return float(self.size[self.hierarchy.nodes[leaf].faces].sum())
+
+    def _subgraph(self, leaf):
+        if leaf not in self._subgraphs:
+            idx = self.hierarchy.nodes[leaf].faces
+            sub = self.a[idx][:, idx]
+            self._subgraphs[leaf] = (sub,) + connected_components(sub, directed=False)
+        return self._subgraphs[leaf]
+
+    def disconnected(self, leaf):
+        return self.hierarchy.nodes[leaf].faces.size > 1 and self._subgraph(leaf)[1] > 1
+
+    def candidate(self, leaf):
+        """The leaf's candidate: its largest component against the rest if it is
+        disconnected (ratio 0), else the rule's spectral cut."""
+        if leaf in self._cands:
+            return self._cands[leaf]
+        idx = self.hierarchy.nodes[leaf].faces
+        if idx.size < 2:
+            c = NO_CUT
+        else:
+            sub, n_comp, comp = self._subgraph(leaf)
+            if n_comp > 1:
+                piece_area = np.bincount(comp, weights=self.area[idx], minlength=n_comp)
+                c = Candidate(comp == int(np.argmax(piece_area)), 0.0, 0.0, 0.0, "component")
+            else:
+                init = self._parent_y.get(leaf) if self.warm_start else None
+                c = self.rule.candidate(sub, self.area[idx],
+                                        None if self.volume is None else self.volume[idx],
+                                        self.size[idx],
+                                        None if self.mass is None else self.mass[idx], init,
+                                        self.hierarchy.solve_seconds)
+        self._cands[leaf] = c
+        return c
+
+    def use_fallback(self, leaf):
+        c = self._cands[leaf]
+        c.mask = c.fallback
+
+    def split(self, leaf):
+        """Perform the leaf's candidate cut; record the split in the hierarchy."""
+        hier = self.hierarchy
+        c, node = self._cands.pop(leaf), hier.nodes[leaf]
+        sides = []
+        for side_mask in (c.mask, ~c.mask):
+            faces = node.faces[side_mask]
+            child = HierarchyNode(len(hier.nodes), leaf, faces, float(self.area[faces].sum()),
+                                  node.depth + 1)
+            hier.nodes.append(child)
+            sides.append(child.id)
+            if c.y is not None:
+                self._parent_y[child.id] = c.y[side_mask]
+        node.children = tuple(sides)
+        sizes = tuple(int(self.node_faces[hier.nodes[i].faces].sum()) for i in sides)
+        hier.splits.append(Split(node=leaf, children=tuple(sides), ratio=float(c.ratio),
+                                 score=float(c.score), cut=float(c.cut), sizes=sizes,
+                                 areas=(hier.nodes[sides[0]].area, hier.nodes[sides[1]].area),
+                                 kind=c.kind))
+        self.leaves.remove(leaf)
+        self.leaves.update(sides)
+        self._subgraphs.pop(leaf, None)
 
 
 def _largest_piece_rule(adj, mask, area, max_rounds=4):
@@ -198,7 +348,7 @@ def _largest_piece_rule(adj, mask, area, max_rounds=4):
 
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
              min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
-             forced_ratio=np.inf, forced_balance=None):
+             forced_ratio=np.inf, forced_balance=None, mass=None):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -219,6 +369,8 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         natural part boundary), the cut is chosen again from the same sweep
         orderings with the exponent ``forced_balance``.
     forced_balance : float, optional, the exponent of such forced cuts.
+    mass : (n,) float array, optional, the embedding's mass matrix (weighted
+        degree by default; see :func:`~meshlab_spectral.core.spectral.spectral_embedding`).
 
     Returns
     -------
@@ -233,12 +385,12 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         area = np.ones(n)
     if multi_sweep and n_vectors > 2:
         vals, vecs = spectral_embedding(adjacency, n_vectors, solver=solver, seed=seed,
-                                        initial=initial)
+                                        initial=initial, mass=mass)
         emb = normalize_rows(vecs) if normalize else vecs
         columns = [emb[:, j] for j in range(1, emb.shape[1])]
     else:
         y, _, _ = fiedler_vector(adjacency, n_vectors, solver=solver, seed=seed,
-                                 initial=initial, normalize=normalize)
+                                 initial=initial, normalize=normalize, mass=mass)
         columns = [y]
 
     def sweep_columns(p):
@@ -266,7 +418,8 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
                         split_order="faces", n_vectors=2, solver="auto", seed=0,
                         min_faces=1, max_score=np.inf, max_segments=64,
                         multi_sweep=False, normalize=True, warm_start=True, progress=None,
-                        node_faces=None, balance=1.0, forced_score=np.inf, forced_balance=None):
+                        node_faces=None, balance=1.0, forced_score=np.inf, forced_balance=None,
+                        size=None, min_size=None, mass=None):
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -294,7 +447,11 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         with a person's segmentation on far fewer face pairs). Ignored by the
         automatic mode, which does not make such cuts at all.
     node_faces : (n,) int array, faces per node (coarsened graphs); ones by default.
-        Used for ``split_order="faces"``, ``min_faces`` and the stopping score.
+    size : (n,) float array, optional; what a node weighs for ``min_size``,
+        the stopping score and ``split_order="faces"``: ``node_faces`` by
+        default, or area fractions (tessellation-independent).
+    min_size : float, smallest side in the unit of ``size`` (default ``min_faces``).
+    mass : (n,) float array, optional, the embedding's mass (default: weighted degree).
 
     Returns
     -------
@@ -302,133 +459,68 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     """
     a = sp.csr_matrix(adjacency, dtype=np.float64)
     n = a.shape[0]
-    if area is None:
-        area = np.ones(n)
-    area = np.asarray(area, np.float64)
-    vol_all = node_volume(a, volume)
+    area = np.ones(n) if area is None else np.asarray(area, np.float64)
     nf = np.ones(n, np.int64) if node_faces is None else np.asarray(node_faces, np.int64)
     if split_order not in ("faces", "area", "cheeger"):
         raise ParameterError(f"split_order must be 'faces', 'area' or 'cheeger', got {split_order!r}")
-    target = n_segments if n_segments is not None else max_segments
     if n_segments is not None and not 1 <= n_segments <= n:
         raise ParameterError(f"n_segments={n_segments} must be between 1 and the number of faces ({n})")
-    root = HierarchyNode(0, -1, np.arange(n, dtype=np.int64), float(area.sum()), 0)
-    hier = Hierarchy(n_faces=int(nf.sum()), nodes=[root])
-    cands = {}
-    parent_y = {}
-    leaves = {0}
-
-    subgraphs = {}
-
-    def subgraph(node_id):
-        if node_id not in subgraphs:
-            idx = hier.nodes[node_id].faces
-            sub = a[idx][:, idx]
-            subgraphs[node_id] = (sub,) + connected_components(sub, directed=False)
-        return subgraphs[node_id]
-
-    def disconnected(node_id):
-        return hier.nodes[node_id].faces.size > 1 and subgraph(node_id)[1] > 1
-
-    def candidate(node_id):
-        if node_id in cands:
-            return cands[node_id]
-        node = hier.nodes[node_id]
-        idx = node.faces
-        if idx.size < 2:
-            cands[node_id] = _Candidate(None, np.inf, np.inf, 0.0, "none")
-            return cands[node_id]
-        sub, n_comp, comp = subgraph(node_id)
-        if n_comp > 1:
-            piece_area = np.bincount(comp, weights=area[idx], minlength=n_comp)
-            mask = comp == int(np.argmax(piece_area))
-            cands[node_id] = _Candidate(mask, 0.0, 0.0, 0.0, "component")
-            return cands[node_id]
-        n_node_faces = int(nf[idx].sum())
-        if n_node_faces < 2 * min_faces:
-            cands[node_id] = _Candidate(None, np.inf, np.inf, 0.0, "none")
-            return cands[node_id]
-        min_side = max(1, int(np.ceil(min_faces * idx.size / n_node_faces)))
-        init = None
-        if warm_start and node_id in parent_y:
-            init = parent_y[node_id]
-        t_wall, t_cpu = time.perf_counter(), time.process_time()
-        mask, ratio, cut, y, forced = best_cut(
-            sub, n_vectors=n_vectors, solver=solver, seed=seed,
-            volume=vol_all[idx] if volume is not None else None, area=area[idx],
-            min_side=min_side, multi_sweep=multi_sweep, initial=init, normalize=normalize,
-            balance=balance, forced_ratio=forced_score / np.sqrt(n_node_faces),
-            forced_balance=forced_balance if n_segments is not None else None)
-        hier.solve_seconds[0] += time.perf_counter() - t_wall
-        hier.solve_seconds[1] += time.process_time() - t_cpu
-        small = min(nf[idx][mask].sum(), nf[idx][~mask].sum())
-        fallback = None
-        if small < min_faces:
-            fallback, mask = mask, None
-        score = ratio * np.sqrt(n_node_faces)
-        cands[node_id] = _Candidate(mask, ratio, score, cut, "forced" if forced else "cut", y,
-                                    fallback)
-        return cands[node_id]
-
-    def priority(node_id):
-        node = hier.nodes[node_id]
-        if split_order == "faces":
-            return (-int(nf[node.faces].sum()), node_id)
-        if split_order == "area":
-            return (-node.area, node_id)
-        c = candidate(node_id)
-        return (c.ratio, node_id)
-
-    while len(leaves) < target:
-        chosen = None
-        order = sorted(leaves, key=priority)
-        # Zero-cost component splits always come first, whatever the order.
-        comp_first = [leaf for leaf in order if disconnected(leaf)]
-        for leaf in comp_first + order:
-            c = candidate(leaf)
-            if c.mask is None:
-                continue
-            if n_segments is None and c.kind == "cut" and c.score > max_score:
-                continue
-            chosen = leaf
+    rule = CutRule(n_vectors=n_vectors, solver=solver, seed=seed, multi_sweep=multi_sweep,
+                   normalize=normalize, balance=balance,
+                   min_size=min_faces if min_size is None else min_size,
+                   forced_score=forced_score,
+                   forced_balance=forced_balance if n_segments is not None else None)
+    vol = node_volume(a, volume) if volume is not None else None
+    front = Frontier(a, area, vol, nf, rule, warm_start,
+                     size=None if size is None else np.asarray(size, np.float64),
+                     mass=None if mass is None else np.asarray(mass, np.float64))
+    target = n_segments if n_segments is not None else max_segments
+    while len(front.leaves) < target:
+        leaf = _next_split(front, split_order, n_segments, max_score)
+        if leaf is None:
             break
-        if chosen is None and n_segments is not None:
-            # No cut respects min_faces: rather than fail short of the requested
-            # count, take the cheapest rejected cut (only reached in that case;
-            # the loop above has made every leaf's candidate, and a fallback is a
-            # sweep's mask, so both of its sides are non-empty).
-            spare = [leaf for leaf in order if cands[leaf].fallback is not None]
-            if spare:
-                chosen = min(spare, key=lambda leaf: (cands[leaf].ratio, leaf))
-                cands[chosen].mask = cands[chosen].fallback
-        if chosen is None:
-            break
-        c = cands[chosen]
-        node = hier.nodes[chosen]
-        sides = []
-        for side_mask in (c.mask, ~c.mask):
-            faces = node.faces[side_mask]
-            child = HierarchyNode(len(hier.nodes), chosen, faces, float(area[faces].sum()),
-                                  node.depth + 1)
-            hier.nodes.append(child)
-            sides.append(child.id)
-            if c.y is not None:
-                parent_y[child.id] = c.y[side_mask]
-        node.children = tuple(sides)
-        hier.splits.append(Split(
-            node=chosen, children=tuple(sides), ratio=float(c.ratio), score=float(c.score),
-            cut=float(c.cut),
-            sizes=(int(nf[hier.nodes[sides[0]].faces].sum()),
-                   int(nf[hier.nodes[sides[1]].faces].sum())),
-            areas=(hier.nodes[sides[0]].area, hier.nodes[sides[1]].area), kind=c.kind))
-        leaves.remove(chosen)
-        leaves.update(sides)
-        del cands[chosen]
-        subgraphs.pop(chosen, None)
+        front.split(leaf)
         if progress is not None:
-            progress(len(leaves), n_segments)
-    if n_segments is not None and len(leaves) < n_segments:
+            progress(len(front.leaves), n_segments)
+    if n_segments is not None and len(front.leaves) < n_segments:
+        smallest = (f"{2 * rule.min_size:g} faces" if size is None
+                    else f"{200 * rule.min_size:.2g} % of the area")
         raise ParameterError(
-            f"could only make {len(leaves)} segments of the requested {n_segments} "
-            f"(parts smaller than {2 * min_faces} faces are not split)")
-    return hier
+            f"could only make {len(front.leaves)} segments of the requested {n_segments} "
+            f"(parts smaller than {smallest} are not split)")
+    return front.hierarchy
+
+
+def _next_split(front, split_order, n_segments, max_score):
+    """The leaf to split next, or None to stop.
+
+    Disconnected leaves come first (zero-cost component splits), then the
+    leaves in ``split_order``; the first whose candidate may be made wins. In
+    automatic mode a natural cut scoring above ``max_score`` may not. With a
+    count and no allowed cut left, the cheapest cut rejected for its small side
+    is taken rather than falling short of the count.
+    """
+    def priority(leaf):
+        if split_order == "faces":
+            return (-front.size_of(leaf), leaf)
+        if split_order == "area":
+            return (-front.hierarchy.nodes[leaf].area, leaf)
+        return (front.candidate(leaf).ratio, leaf)
+
+    order = sorted(front.leaves, key=priority)
+    for leaf in [x for x in order if front.disconnected(x)] + order:
+        c = front.candidate(leaf)
+        if c.mask is None:
+            continue
+        if n_segments is None and c.kind == "cut" and c.score > max_score:
+            continue
+        return leaf
+    if n_segments is not None:
+        # Every leaf's candidate exists at this point (the loop above made them),
+        # and a fallback is a sweep's mask, so both of its sides are non-empty.
+        spare = [leaf for leaf in order if front.candidate(leaf).fallback is not None]
+        if spare:
+            leaf = min(spare, key=lambda x: (front.candidate(x).ratio, x))
+            front.use_fallback(leaf)
+            return leaf
+    return None
