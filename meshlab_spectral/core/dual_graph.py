@@ -319,7 +319,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
-                 normals=None):
+                 normals=None, length_unit=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -336,9 +336,11 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     convexity : float >= 0
         The same factor on convex edges (usually much weaker, or 0).
     edge_length : bool
-        Multiply by the shared edge's length divided by the mean edge
-        length, so a cut's cost is its boundary length.
+        Multiply by the shared edge's length divided by ``length_unit``, so a
+        cut's cost is its boundary length.
     normals : (n_faces, 3) float array, optional
+    length_unit : float, optional; the mean edge length by default (which
+        depends on the triangle count), e.g. the average radius instead.
 
     Returns
     -------
@@ -356,9 +358,10 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     # A speck is held by its nearest component whatever the geometry between them.
     w = np.where(links.kind == SPECK, 1.0, w)
     if edge_length:
-        edge = links.kind == EDGE
-        mean = links.lengths[edge].mean() if edge.any() else 1.0
-        w = w * (links.lengths / mean)
+        if length_unit is None:
+            edge = links.kind == EDGE
+            length_unit = links.lengths[edge].mean() if edge.any() else 1.0
+        w = w * (links.lengths / length_unit)
     # Strictly positive weights keep the graph's connectivity intact.
     return np.maximum(w, 1e-12)
 

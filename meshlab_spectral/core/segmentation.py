@@ -252,23 +252,26 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
                               speck_fraction=params["speck_fraction"], scale=scale)
     else:
         links = dg.manifold_links(v, adj)
+    # volume="area": parts weigh their surface area everywhere (the embedding's
+    # mass, the sweep's volume, the minimum part, the scores) and cut lengths are
+    # in average radii: nothing depends on how many triangles cover a region.
+    by_area = params["volume"] == "area"
     w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
-                        edge_length=params["edge_length"])
+                        edge_length=params["edge_length"], length_unit=scale if by_area else None)
     a = dg.similarity_matrix(links, w, n_faces)
-    volume = None  # "degree": the weighted degree
-    if params["volume"] == "area":
-        # Scaled so that volumes are comparable with unit-weight degrees (3 per face).
-        volume = 3.0 * areas / areas.mean()
+    volume = areas / areas.sum() if by_area else None  # None: the weighted degree
     watch.lap("graph")
 
     min_faces = max(int(params["min_faces"]),
                     int(np.ceil(params["min_fraction"] * n_faces)), 1)
+    min_area = float(params["min_fraction"])
     if n_segments is not None:
         # A requested count must stay reachable: parts may get as small as a
         # quarter of the average part.
         min_faces = max(1, min(min_faces, n_faces // (4 * n_segments)))
+        min_area = min(min_area, 0.25 / n_segments)
     # Polygons of the input are atomic: the recursion and the clean-up run on the
     # quotient graph whose nodes are the face groups (weights and volumes summed,
     # exactly as in coarsening), and labels are projected back to faces.
@@ -298,7 +301,9 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
         normalize=bool(params["normalize_rows"]), warm_start=bool(params["warm_start"]),
         progress=progress, node_faces=node_faces, balance=float(params["balance"]),
-        forced_score=params["forced_score"], forced_balance=params["forced_balance"])
+        forced_score=params["forced_score"], forced_balance=params["forced_balance"],
+        size=g_area / g_area.sum() if by_area else None, min_size=min_area if by_area else None,
+        mass=g_area if by_area else None)
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")

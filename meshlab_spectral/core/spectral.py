@@ -62,8 +62,12 @@ def _fix_signs(vectors):
 
 
 def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-8,
-                       initial=None):
-    """Smallest generalized eigenpairs of ``(D - A) u = lambda D u``.
+                       initial=None, mass=None):
+    """Smallest generalized eigenpairs of ``(D - A) u = lambda M u``.
+
+    ``M = D`` (the weighted degree) by default: the paper's ``D^-1 L``. With
+    ``mass`` (e.g. face areas) the problem is a mass-matrix eigenproblem whose
+    eigenvectors do not depend on how densely a region is tessellated.
 
     Parameters
     ----------
@@ -79,11 +83,12 @@ def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-
     initial : (n,) or (n, j) float array, optional
         Warm start (e.g. the parent's eigenvectors restricted to this part),
         used by the iterative solvers.
+    mass : (n,) float array, optional, > 0. Only its proportions matter.
 
     Returns
     -------
-    eigenvalues : (n_vectors,) float64 array, ascending, in [0, 2].
-    vectors : (n, n_vectors) float64 array, D-orthonormal columns.
+    eigenvalues : (n_vectors,) float64 array, ascending, >= 0 (<= 2 when M = D).
+    vectors : (n, n_vectors) float64 array, M-orthonormal columns.
     """
     a = sp.csr_matrix(adjacency, dtype=np.float64)
     n = a.shape[0]
@@ -95,77 +100,104 @@ def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-
     deg = np.asarray(a.sum(axis=1)).ravel()
     if np.any(deg <= 0):
         raise ParameterError("graph has isolated nodes: split connected components first")
-    dinv = 1.0 / np.sqrt(deg)
-    normalized = sp.diags(dinv) @ a @ sp.diags(dinv)
+    if mass is None:
+        m = deg
+        dinv = 1.0 / np.sqrt(deg)
+        lap = sp.identity(n, format="csc") - sp.diags(dinv) @ a @ sp.diags(dinv)
+    else:
+        m = np.asarray(mass, np.float64)
+        if m.shape != (n,) or np.any(m <= 0) or not np.all(np.isfinite(m)):
+            raise ParameterError("mass must be a positive finite array, one value per node")
+        # Scaled to the degrees' total: eigenvalues of the same magnitude as with M = D.
+        m = m * (deg.sum() / m.sum())
+        dinv = 1.0 / np.sqrt(m)
+        lap = sp.diags(deg / m) - sp.diags(dinv) @ a @ sp.diags(dinv)
+    lap = sp.csc_matrix(lap)
     name = choose_solver(n) if solver == "auto" else solver
     rng = np.random.default_rng(seed)
     if name == "dense" or k >= n - 1:
-        vals, vecs = _dense(normalized, k)
+        vals, vecs = _dense(lap, k)
     elif name == "eigsh":
-        lap = (sp.identity(n, format="csc") - normalized).tocsc()
-        v0 = rng.standard_normal(n)
-        if initial is not None:
-            v0 = np.asarray(initial, np.float64).reshape(n, -1)[:, -1] * np.sqrt(deg) + 1e-3 * v0
-        # A shift far below the spectrum's resolution: weakly attached parts give
-        # clusters of eigenvalues ~1e-6 that a shift of -1e-3 cannot separate
-        # (ARPACK then crawls); L + 1e-7 I is still safely positive definite.
-        sigma = -1e-7
-        lu = spla.splu((lap - sigma * sp.identity(n, format="csc")).tocsc(),
-                       permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-        op = spla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
-        try:
-            vals, vecs = spla.eigsh(lap, k=k, sigma=sigma, which="LM", OPinv=op, v0=v0,
-                                    tol=tol, maxiter=max(300, 10 * k))
-        except spla.ArpackNoConvergence as exc:
-            if exc.eigenvalues.size < k:
-                vals, vecs = _dense(normalized, k) if n <= 4000 \
-                    else _lobpcg(a, deg, normalized, k, rng, tol, initial)
-            else:
-                vals, vecs = exc.eigenvalues, exc.eigenvectors
+        vals, vecs = _eigsh(lap, m, k, rng, tol, initial)
     elif name == "lobpcg":
-        vals, vecs = _lobpcg(a, deg, normalized, k, rng, tol, initial)
+        vals, vecs = _lobpcg(lap, m, k, rng, tol, initial)
     else:
         raise ParameterError(f"unknown solver {solver!r}: use auto, dense, eigsh or lobpcg")
     order = np.argsort(vals, kind="stable")
     vals, vecs = vals[order], vecs[:, order]
     u = vecs * dinv[:, None]
-    # D-normalise: u' D u = 1.
-    u /= np.sqrt((u * u * deg[:, None]).sum(axis=0))
-    return np.clip(vals, 0.0, 2.0), _fix_signs(u)
+    # M-normalise: u' M u = 1.
+    u /= np.sqrt((u * u * m[:, None]).sum(axis=0))
+    vals = np.clip(vals, 0.0, 2.0) if mass is None else np.maximum(vals, 0.0)
+    return vals, _fix_signs(u)
 
 
-def _dense(normalized, k):
-    """The k smallest eigenpairs of ``I - normalized`` by LAPACK."""
-    vals, vecs = np.linalg.eigh(np.eye(normalized.shape[0]) - normalized.toarray())
+def _eigsh(lap, m, k, rng, tol, initial):
+    """ARPACK shift-invert; on no convergence, LAPACK (up to 4000 nodes) or LOBPCG, with a warning."""
+    n = lap.shape[0]
+    v0 = rng.standard_normal(n)
+    if initial is not None:
+        v0 = np.asarray(initial, np.float64).reshape(n, -1)[:, -1] * np.sqrt(m) + 1e-3 * v0
+    # A shift far below the spectrum's resolution: weakly attached parts give
+    # clusters of eigenvalues ~1e-6 that a shift of -1e-3 cannot separate
+    # (ARPACK then crawls); L + 1e-7 I is still safely positive definite.
+    sigma = -1e-7
+    lu = spla.splu((lap - sigma * sp.identity(n, format="csc")).tocsc(),
+                   permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    op = spla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+    try:
+        return spla.eigsh(lap, k=k, sigma=sigma, which="LM", OPinv=op, v0=v0, tol=tol,
+                          maxiter=max(300, 10 * k))
+    except spla.ArpackNoConvergence:
+        # ARPACK's converged pairs need not be the smallest ones: solve again.
+        how = "LAPACK" if n <= 4000 else "LOBPCG"
+        warnings.warn(f"ARPACK did not converge on a {n}-node graph; solved with {how} instead",
+                      RuntimeWarning, stacklevel=3)
+        return _dense(lap, k) if n <= 4000 else _lobpcg(lap, m, k, rng, tol, initial)
+
+
+def _dense(lap, k):
+    """The k smallest eigenpairs of the symmetric operator by LAPACK."""
+    vals, vecs = np.linalg.eigh(lap.toarray())
     return vals[:k], vecs[:, :k]
 
 
-def _lobpcg(a, deg, normalized, k, rng, tol, initial):
-    """LOBPCG on the symmetric problem, deflating the known null vector."""
-    try:
-        import pyamg
-    except ImportError as exc:  # pragma: no cover - depends on the extra
-        raise ParameterError("solver='lobpcg' needs pyamg: pip install meshlab-spectral[fast]") from exc
-    n = a.shape[0]
-    lap = (sp.identity(n, format="csr") - normalized).tocsr()
-    null = np.sqrt(deg)[:, None]
+def _lobpcg(lap, m, k, rng, tol, initial):
+    """LOBPCG on the symmetric problem, deflating the known null vector ``sqrt(m)``.
+
+    Preconditioned by pyamg's smoothed aggregation when installed (the
+    ``fast`` extra), else by the diagonal. Residuals are checked: a result
+    that did not converge is used with a RuntimeWarning saying so.
+    """
+    n = lap.shape[0]
+    lap = sp.csr_matrix(lap)
+    null = np.sqrt(m)[:, None]
     null /= np.linalg.norm(null)
-    # The preconditioner needs a definite matrix: shift slightly.
-    ml = pyamg.smoothed_aggregation_solver(lap + 1e-4 * sp.identity(n, format="csr"),
-                                           max_coarse=500)
-    precond = ml.aspreconditioner()
-    m = max(k - 1, 1)
-    x = rng.standard_normal((n, m))
+    shifted = lap + 1e-4 * sp.identity(n, format="csr")  # the preconditioner needs it definite
+    if _have_pyamg():
+        import pyamg
+
+        precond = pyamg.smoothed_aggregation_solver(shifted, max_coarse=500).aspreconditioner()
+    else:
+        precond = sp.diags(1.0 / shifted.diagonal())
+    j = max(k - 1, 1)
+    x = rng.standard_normal((n, j))
     if initial is not None:
-        init = np.asarray(initial, np.float64).reshape(n, -1) * np.sqrt(deg)[:, None]
-        j = min(init.shape[1], m)
-        x[:, :j] = init[:, -j:] + 1e-3 * x[:, :j]
+        init = np.asarray(initial, np.float64).reshape(n, -1) * np.sqrt(m)[:, None]
+        c = min(init.shape[1], j)
+        x[:, :c] = init[:, -c:] + 1e-3 * x[:, :c]
+    tol = max(tol, 1e-6)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        vals, vecs = spla.lobpcg(lap, x, M=precond, Y=null, tol=max(tol, 1e-6), maxiter=200,
-                                 largest=False)
-    vals = np.concatenate([[0.0], np.atleast_1d(vals)])[:k]
+        # scipy warns on every run that stops at maxiter; the residuals are checked below.
+        warnings.filterwarnings("ignore", message=".*(not reaching|Exited at iteration).*")
+        vals, vecs = spla.lobpcg(lap, x, M=precond, Y=null, tol=tol, maxiter=400, largest=False)
+    vals = np.atleast_1d(vals)
+    resid = np.linalg.norm(lap @ vecs - vecs * vals, axis=0)
+    if np.any(resid > 1e3 * tol * np.maximum(1.0, np.abs(vals))):
+        warnings.warn(f"LOBPCG did not fully converge on a {n}-node graph (largest residual "
+                      f"{resid.max():.1e}); the cut may be less precise", RuntimeWarning, stacklevel=3)
+    vals = np.concatenate([[0.0], vals])[:k]
     vecs = np.concatenate([null, vecs], axis=1)[:, :k]
     return vals, vecs
 
@@ -187,14 +219,14 @@ def normalize_rows(vectors):
 
 
 def fiedler_vector(adjacency, n_vectors=2, *, solver="auto", seed=0, initial=None,
-                   normalize=True):
+                   normalize=True, mass=None):
     """Face weight ``y``: column 1 of the (row-normalised) spectral embedding.
 
     Parameters
     ----------
     adjacency : (n, n) sparse similarity matrix of a connected graph.
     n_vectors : int >= 2, eigenvectors in the embedding (2 for a 2-way cut).
-    solver, seed, initial : see :func:`spectral_embedding`.
+    solver, seed, initial, mass : see :func:`spectral_embedding`.
     normalize : bool, apply the Ng-Jordan-Weiss row normalisation.
 
     Returns
@@ -206,6 +238,6 @@ def fiedler_vector(adjacency, n_vectors=2, *, solver="auto", seed=0, initial=Non
     if n_vectors < 2:
         raise ParameterError(f"n_vectors must be >= 2 for a cut, got {n_vectors}")
     vals, vecs = spectral_embedding(adjacency, n_vectors, solver=solver, seed=seed,
-                                    initial=initial)
+                                    initial=initial, mass=mass)
     emb = normalize_rows(vecs) if normalize else vecs
     return emb[:, 1].copy(), vecs, vals
