@@ -319,7 +319,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
-                 normals=None, length_unit=None):
+                 normals=None, length_unit=None, crease_length=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -341,6 +341,12 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     normals : (n_faces, 3) float array, optional
     length_unit : float, optional; the mean edge length by default (which
         depends on the triangle count), e.g. the average radius instead.
+    crease_length : float, optional
+        Measure a crease by how much the surface bends over this length: the
+        dihedral angle ``theta`` of a pair whose centroids are ``d`` apart
+        counts as ``min(theta * crease_length / d, pi)``. A smooth groove of
+        radius ``r`` then counts ``crease_length / r`` however finely it is
+        meshed (per edge, ``theta ~ d / r``). Default: the angle per edge.
 
     Returns
     -------
@@ -353,6 +359,12 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
     if concavity or convexity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
+        if crease_length is not None:
+            v = np.asarray(vertices, np.float64)
+            c = v[np.asarray(faces)].mean(axis=1)
+            d = np.linalg.norm(c[links.pairs[:, 0]] - c[links.pairs[:, 1]], axis=1)
+            theta = np.clip(theta * crease_length / np.maximum(d, 1e-12 * crease_length),
+                            -np.pi, np.pi)
         scale = np.where(theta < 0, concavity, convexity)
         w = w * np.exp(-scale * np.abs(theta) / np.pi)
     # A speck is held by its nearest component whatever the geometry between them.

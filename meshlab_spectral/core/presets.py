@@ -25,6 +25,7 @@ OPTION_DOCS = {
     "band_weight": "similarity of a pair in the band (the paper's 0.1)",
     "concavity": "strength of the dihedral-angle factor on concave edges (0 = off)",
     "convexity": "strength of the dihedral-angle factor on convex edges (0 = off)",
+    "crease_scale": "measure creases by the bend over this fraction of the average radius (0 = the angle per edge, which depends on the tessellation)",
     "edge_length": "weight pairs by the shared edge's length",
     "volume": "what a part weighs: degree (weighted degree, the paper) | area (surface area: embedding mass, sweep volume, minimum part, scores; cut lengths in average radii)",
     "balance": "exponent p of cut / (min vol^p * total^(1-p)); 1 = normalized Cheeger ratio",
@@ -58,6 +59,7 @@ PRESETS = {
         band_weight=0.1,
         concavity=0.0,
         convexity=0.0,
+        crease_scale=0.0,
         edge_length=False,
         volume="degree",
         balance=1.0,
@@ -189,6 +191,7 @@ _CHECKS = {
     # Negative strengths weight edges up instead of down (measured in the tuning log).
     "concavity": _number(),
     "convexity": _number(),
+    "crease_scale": _number(0),
     "edge_length": _flag,
     "volume": _choice("degree", "area"),
     "balance": _number(0, 1, lo_open=True),

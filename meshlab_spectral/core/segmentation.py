@@ -259,7 +259,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
-                        edge_length=params["edge_length"], length_unit=scale if by_area else None)
+                        edge_length=params["edge_length"], length_unit=scale if by_area else None,
+                        crease_length=params["crease_scale"] * scale if params["crease_scale"] else None)
     a = dg.similarity_matrix(links, w, n_faces)
     volume = areas / areas.sum() if by_area else None  # None: the weighted degree
     watch.lap("graph")

@@ -114,9 +114,11 @@ def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name=
         (:func:`resolve_curvature_method`).
     name : str, for messages.
     repair : bool
-        On non-manifold edges, compute the curvature on a copy repaired with
-        ``meshing_repair_non_manifold_edges(method='Split Vertices')`` and map
-        it back by vertex position (the caller's faces are not changed).
+        Compute the curvature on a copy split at non-manifold edges and
+        vertices (``meshing_repair_non_manifold_edges(method='Split Vertices')``,
+        ``meshing_repair_non_manifold_vertices``) and map it back by vertex
+        position (the caller's faces are not changed). Done anyway, after a
+        first attempt, when pymeshlab refuses the mesh as non-manifold.
     isolate : bool, optional
         Run the filter in a child process; default: for
         :data:`ISOLATED_METHODS` only.
@@ -141,7 +143,17 @@ def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name=
     args = (cv * scale, cf, method, repair, name)
     if isolate is None:
         isolate = method in ISOLATED_METHODS
-    ka, kb, mv = _isolated(args, method, name) if isolate else _filter_values(*args)
+    run = (lambda a: _isolated(a, method, name)) if isolate else (lambda a: _filter_values(*a))
+    try:
+        ka, kb, mv = run(args)
+    except MeshError as exc:
+        if repair or "manifold" not in str(exc):
+            raise
+        # Non-manifold vertices (faces meeting at a point only) are refused too:
+        # compute on a copy split there.
+        repair = True
+        args = args[:3] + (True, name)
+        ka, kb, mv = run(args)
     if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, args[0])):
         # Vertices were renumbered (repair, or a filter's clean-up): map by position.
         ka, kb = _map_by_position(args[0], mv, ka, kb, name)
@@ -195,6 +207,12 @@ def _filter_values(cv, cf, method, repair, name):
     ms.add_mesh(pm.Mesh(vertex_matrix=cv, face_matrix=cf))
     if repair:
         ms.meshing_repair_non_manifold_edges(method="Split Vertices")
+        if ms.get_topological_measures()["non_two_manifold_edges"]:
+            # Splitting does not separate two sheets that share an edge: drop the
+            # faces there (from this curvature copy only; vertices left without a
+            # face get zero curvature, every face is still segmented).
+            ms.meshing_repair_non_manifold_edges(method="Remove Faces")
+        ms.meshing_repair_non_manifold_vertices(vertdispratio=0)
         # The repair leaves unreferenced vertices, on which the curvature filter
         # segfaults with autoclean=False: rebuild a compact copy.
         rm = ms.current_mesh()
@@ -224,16 +242,16 @@ def _filter_values(cv, cf, method, repair, name):
 
 
 def _map_by_position(target, source, ka, kb, name):
-    """Values of ``source`` vertices moved onto ``target`` vertices at the same position."""
+    """Values of ``source`` vertices moved onto ``target`` vertices at the same position
+    (0 where the repaired copy has no vertex there any more)."""
     keys_s = np.ascontiguousarray(source).view([("x", "f8"), ("y", "f8"), ("z", "f8")]).ravel()
     keys_t = np.ascontiguousarray(target).view([("x", "f8"), ("y", "f8"), ("z", "f8")]).ravel()
     order = np.argsort(keys_s, kind="stable")
     pos = np.searchsorted(keys_s[order], keys_t)
     pos = np.clip(pos, 0, order.size - 1)
     hit = keys_s[order][pos] == keys_t
-    if not hit.all():
+    if hit.mean() < 0.99:
         raise MeshError(f"mesh {name}: the curvature filter moved {int((~hit).sum())} vertices; "
                         "cannot map curvatures back")
     idx = order[pos]
-    return ka[idx], kb[idx]
-
+    return np.where(hit, ka[idx], 0.0), np.where(hit, kb[idx], 0.0)
