@@ -233,3 +233,38 @@ def test_every_option_has_a_doc_a_check_and_a_value_in_every_preset():
         assert set(params) == set(presets.OPTION_DOCS) == set(presets._CHECKS), name
         # preset values pass their own checks unchanged
         assert {k: presets._CHECKS[k](v) for k, v in params.items()} == params, name
+
+
+def test_labels_at_gives_exactly_k_parts_at_every_level(sample_path):
+    # Automatic runs used to merge fragments again at each level (a 27-part cow
+    # gave 6 parts for labels_at(8)).
+    auto = segment_meshset(sample_path)
+    counted = segment_meshset(sample_path, 6)
+    for seg in (auto, counted):
+        assert seg.n_levels >= seg.n_segments
+        for k in range(1, seg.n_levels + 1):
+            assert len(np.unique(seg.labels_at(k))) == k
+    assert np.array_equal(auto.labels_at(auto.n_segments), auto.labels)
+    assert auto.n_levels > auto.n_segments  # finer levels were recorded too
+
+
+def test_the_hierarchy_is_cut_at_a_score(star_path):
+    seg = segment_meshset(star_path)
+    t = seg.params["max_score"]
+    assert np.array_equal(seg.labels_at_score(t), seg.labels)
+    scores = sorted(s.score for s in seg.hierarchy.splits if s.kind != "component")
+    counts = [len(np.unique(seg.labels_at_score(x))) for x in [0.0] + scores]
+    assert counts == sorted(counts) and counts[0] == 1 and counts[-1] == seg.n_levels
+
+
+def test_splits_at_score_keeps_a_split_only_below_its_kept_parent():
+    from meshlab_spectral.core.recursive import Hierarchy, HierarchyNode, Split
+
+    # root(0) -> 1, 2 (score 1.0); 1 -> 3, 4 (score 0.5); 2 -> 5, 6 (score 2.0); 5 -> 7, 8 (0.1)
+    nodes = [HierarchyNode(i, -1, np.arange(1), 1.0, 0) for i in range(9)]
+    mk = lambda node, a, b, score: Split(node, (a, b), 0.0, score, 0.0, (1, 1), (1.0, 1.0), "cut")
+    h = Hierarchy(n_faces=1, nodes=nodes, splits=[mk(0, 1, 2, 1.0), mk(1, 3, 4, 0.5),
+                                                   mk(2, 5, 6, 2.0), mk(5, 7, 8, 0.1)])
+    assert h.splits_at_score(0.9) == []          # the root split is above: nothing below counts
+    assert h.splits_at_score(1.0) == [0, 1]      # 5 -> 7, 8 scores 0.1 but its parent split is not kept
+    assert h.splits_at_score(2.0) == [0, 1, 2, 3]

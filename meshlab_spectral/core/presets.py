@@ -47,7 +47,8 @@ OPTION_DOCS = {
     "coarsen": "solve on a graph coarsened to about this many aggregates (0 = off)",
     "coarsen_above": "coarsen only meshes with more faces than this",
     "refine_rounds": "rounds of greedy boundary smoothing after the recursion (0 = off)",
-    "min_fragment_fraction": "automatic mode: merge segments smaller than this fraction of the area",
+    "min_fragment_fraction": "automatic mode: no part smaller than this fraction of the area (faces with volume=degree)",
+    "explore": "automatic mode: also record the cuts scoring up to this x max_score, for finer levels (1 = none)",
 }
 
 PRESETS = {
@@ -82,6 +83,7 @@ PRESETS = {
         coarsen_above=0,
         refine_rounds=0,
         min_fragment_fraction=0.0,
+        explore=1.0,
     ),
 }
 
@@ -126,6 +128,7 @@ PRESETS["default"] = dict(
     # Real-world meshes: non-manifold fans, nearby components and specks are
     # linked (README "Defects and components"); no development model has any.
     link_components=True,
+    explore=2.0,
 )
 
 DEFAULT_PRESET = "default"
@@ -213,7 +216,8 @@ _CHECKS = {
     "coarsen": _number(0, integer=True),
     "coarsen_above": _number(0, integer=True),
     "refine_rounds": _number(0, integer=True),
-    "min_fragment_fraction": _number(0, 1),
+    "min_fragment_fraction": _number(0, 0.5),
+    "explore": _number(1),
 }
 
 

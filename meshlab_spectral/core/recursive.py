@@ -89,6 +89,12 @@ class Split:
     areas : (float, float), area of each side.
     kind : "cut", "forced" (made at ``forced_balance``, see
         :func:`recursive_bisection`) or "component".
+    length : float, geometric length of the cut in the weights' length unit
+        (average radii with ``volume="area"``, else mean edge lengths; NaN
+        when the recursion was given no lengths).
+    crease : float, ``cut / length``: the mean similarity factor along the cut,
+        about 1 through smooth surface, near 0 along concave creases (NaN
+        without lengths, 0 for components).
     """
 
     node: int
@@ -99,6 +105,8 @@ class Split:
     sizes: tuple
     areas: tuple
     kind: str
+    length: float = float("nan")
+    crease: float = float("nan")
 
 
 @dataclass
@@ -109,10 +117,13 @@ class Hierarchy:
     ----------
     n_faces : int, faces of the mesh.
     nodes : list of HierarchyNode, the root is ``nodes[0]``.
-    splits : list of Split, in the order performed.
+    splits : list of Split, in the order performed (a parent before its children).
     face_map : (n_faces,) int array or None
         When the recursion ran on a coarsened graph, node ``faces`` index its
         aggregates and ``face_map`` gives each face's aggregate.
+    n_chosen : int, the number of segments the run settled on (the requested
+        count, or where the stopping rule stopped); splits after it explore
+        finer levels.
     """
 
     n_faces: int
@@ -120,6 +131,7 @@ class Hierarchy:
     splits: list = field(default_factory=list)
     face_map: np.ndarray | None = None
     solve_seconds: list = field(default_factory=lambda: [0.0, 0.0])
+    n_chosen: int | None = None
 
     @property
     def max_segments(self):
@@ -127,24 +139,47 @@ class Hierarchy:
         return len(self.splits) + 1
 
     def labels(self, n_segments=None):
-        """Face labels after the first ``n_segments - 1`` splits.
+        """Node labels after the first ``n_segments - 1`` splits.
 
         Parameters
         ----------
-        n_segments : int, optional; all recorded splits when omitted.
+        n_segments : int, optional; the chosen level when omitted.
 
         Returns
         -------
-        (n_faces,) int64 array, labels 0..n_segments-1 numbered by each
-        segment's smallest face index.
+        (n_nodes,) int64 array, labels 0..n_segments-1 numbered by each
+        segment's smallest node index (nodes: faces of the graph the
+        recursion ran on; :meth:`Segmentation.labels_at` maps to input faces).
         """
         if n_segments is None:
-            n_segments = self.max_segments
+            n_segments = self.n_chosen or self.max_segments
         if not 1 <= n_segments <= self.max_segments:
             raise ParameterError(
                 f"n_segments={n_segments} not in the hierarchy (1..{self.max_segments})")
+        return self._labels_of(range(n_segments - 1))
+
+    def splits_at_score(self, max_score):
+        """Indices of the splits a threshold on the stopping score keeps.
+
+        A split is kept when its score is at most ``max_score`` (components
+        always) and its parent's split was kept: the automatic rule applied
+        to the recorded hierarchy.
+        """
+        kept, alive = [], {0}
+        for i, s in enumerate(self.splits):
+            if s.node in alive and (s.kind == "component" or s.score <= max_score):
+                kept.append(i)
+                alive.update(s.children)
+        return kept
+
+    def labels_at_score(self, max_score):
+        """Node labels with the splits kept by :meth:`splits_at_score`."""
+        return self._labels_of(self.splits_at_score(max_score))
+
+    def _labels_of(self, split_indices):
         leaves = {0}
-        for s in self.splits[: n_segments - 1]:
+        for i in split_indices:
+            s = self.splits[i]
             leaves.remove(s.node)
             leaves.update(s.children)
         labels = np.empty(self.nodes[0].faces.size, np.int64)
@@ -178,6 +213,7 @@ class Candidate:
     y : (n_leaf_nodes,) float array, the sweep weight (warm start of the children).
     fallback : a cut rejected for its too small side, used only when nothing
         else can be split and a count must be reached.
+    length, crease : see :class:`Split`.
     """
 
     mask: np.ndarray | None
@@ -187,6 +223,8 @@ class Candidate:
     kind: str
     y: np.ndarray | None = None
     fallback: np.ndarray | None = None
+    length: float = float("nan")
+    crease: float = float("nan")
 
 
 NO_CUT = Candidate(None, np.inf, np.inf, 0.0, "none")
@@ -248,8 +286,9 @@ class Frontier:
     """The leaves of a growing hierarchy, each with its (cached) candidate cut."""
 
     def __init__(self, adjacency, area, volume, node_faces, rule, warm_start, size=None,
-                 mass=None):
+                 mass=None, lengths=None):
         self.a = adjacency
+        self.lengths = lengths
         self.area, self.volume, self.node_faces = area, volume, node_faces
         self.size = node_faces if size is None else size
         self.mass = mass
@@ -285,7 +324,8 @@ class Frontier:
             sub, n_comp, comp = self._subgraph(leaf)
             if n_comp > 1:
                 piece_area = np.bincount(comp, weights=self.area[idx], minlength=n_comp)
-                c = Candidate(comp == int(np.argmax(piece_area)), 0.0, 0.0, 0.0, "component")
+                c = Candidate(comp == int(np.argmax(piece_area)), 0.0, 0.0, 0.0, "component",
+                              length=0.0, crease=0.0)
             else:
                 init = self._parent_y.get(leaf) if self.warm_start else None
                 c = self.rule.candidate(sub, self.area[idx],
@@ -293,6 +333,10 @@ class Frontier:
                                         self.size[idx],
                                         None if self.mass is None else self.mass[idx], init,
                                         self.hierarchy.solve_seconds)
+                mask = c.mask if c.mask is not None else c.fallback
+                if self.lengths is not None and mask is not None:
+                    c.length = cut_weight(self.lengths[idx][:, idx], mask)
+                    c.crease = c.cut / c.length if c.length > 0 else 0.0
         self._cands[leaf] = c
         return c
 
@@ -318,7 +362,7 @@ class Frontier:
         hier.splits.append(Split(node=leaf, children=tuple(sides), ratio=float(c.ratio),
                                  score=float(c.score), cut=float(c.cut), sizes=sizes,
                                  areas=(hier.nodes[sides[0]].area, hier.nodes[sides[1]].area),
-                                 kind=c.kind))
+                                 kind=c.kind, length=float(c.length), crease=float(c.crease)))
         self.leaves.remove(leaf)
         self.leaves.update(sides)
         self._subgraphs.pop(leaf, None)
@@ -419,7 +463,7 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
                         min_faces=1, max_score=np.inf, max_segments=64,
                         multi_sweep=False, normalize=True, warm_start=True, progress=None,
                         node_faces=None, balance=1.0, forced_score=np.inf, forced_balance=None,
-                        size=None, min_size=None, mass=None):
+                        size=None, min_size=None, mass=None, lengths=None, explore=1.0):
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -452,6 +496,12 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         default, or area fractions (tessellation-independent).
     min_size : float, smallest side in the unit of ``size`` (default ``min_faces``).
     mass : (n,) float array, optional, the embedding's mass (default: weighted degree).
+    explore : float, automatic mode: after stopping, also record the cuts
+        scoring up to ``explore * max_score`` (at most twice the chosen count
+        plus two leaves), for finer levels; 1 records nothing more.
+    lengths : (n, n) sparse matrix, optional, the geometric length of each link
+        (same pattern as ``adjacency``): every split then records its length and
+        crease strength.
 
     Returns
     -------
@@ -473,7 +523,8 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     vol = node_volume(a, volume) if volume is not None else None
     front = Frontier(a, area, vol, nf, rule, warm_start,
                      size=None if size is None else np.asarray(size, np.float64),
-                     mass=None if mass is None else np.asarray(mass, np.float64))
+                     mass=None if mass is None else np.asarray(mass, np.float64),
+                     lengths=None if lengths is None else sp.csr_matrix(lengths, dtype=np.float64))
     target = n_segments if n_segments is not None else max_segments
     while len(front.leaves) < target:
         leaf = _next_split(front, split_order, n_segments, max_score)
@@ -482,6 +533,16 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         front.split(leaf)
         if progress is not None:
             progress(len(front.leaves), n_segments)
+    front.hierarchy.n_chosen = len(front.leaves)
+    if n_segments is None and explore > 1:
+        # Keep going past the stopping point (cuts up to explore x the threshold):
+        # finer levels for labels_at() / labels_at_score() without recomputing.
+        limit = min(max_segments, 2 * len(front.leaves) + 2)
+        while len(front.leaves) < limit:
+            leaf = _next_split(front, split_order, None, explore * max_score)
+            if leaf is None:
+                break
+            front.split(leaf)
     if n_segments is not None and len(front.leaves) < n_segments:
         smallest = (f"{2 * rule.min_size:g} faces" if size is None
                     else f"{200 * rule.min_size:.2g} % of the area")

@@ -63,12 +63,36 @@ class Segmentation:
     def n_segments(self):
         return int(self.labels.max()) + 1 if self.labels.size else 0
 
-    def labels_at(self, n_segments):
-        """Labels of the coarser segmentation with ``n_segments`` parts, from the hierarchy.
+    @property
+    def n_levels(self):
+        """The largest count :meth:`labels_at` can give (every recorded split)."""
+        return self.hierarchy.max_segments
 
-        The same boundary post-processing as for ``labels`` is applied.
+    def labels_at(self, n_segments):
+        """Labels with exactly ``n_segments`` parts, read off the hierarchy (no recomputation).
+
+        Any count from 1 to :attr:`n_levels`: coarser than the result by undoing
+        the last splits, finer (automatic runs record a few levels beyond where
+        they stopped) by doing the next ones. The same boundary clean-up as for
+        ``labels`` is applied; it never removes a part.
+
+        Returns
+        -------
+        (n_faces,) int64 array, one label per input face.
         """
-        labels = self.hierarchy.labels(n_segments)
+        return self._finish(self.hierarchy.labels(int(n_segments)))
+
+    def labels_at_score(self, max_score):
+        """Labels after every recorded split whose stopping score is at most ``max_score``
+        (and whose parent split is kept): "coarser" or "finer" without a count.
+
+        ``params["max_score"]`` gives the automatic result (when the run was
+        automatic); a smaller value merges parts, a larger one (up to the
+        exploration limit) splits more.
+        """
+        return self._finish(self.hierarchy.labels_at_score(float(max_score)))
+
+    def _finish(self, labels):
         return self.postprocess(labels) if self.postprocess is not None else labels
 
 
@@ -256,18 +280,26 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     # mass, the sweep's volume, the minimum part, the scores) and cut lengths are
     # in average radii: nothing depends on how many triangles cover a region.
     by_area = params["volume"] == "area"
+    edge = links.kind == dg.EDGE
+    unit = scale if by_area else (links.lengths[edge].mean() if edge.any() else 1.0)
     w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
-                        edge_length=params["edge_length"], length_unit=scale if by_area else None,
+                        edge_length=params["edge_length"], length_unit=unit,
                         crease_length=params["crease_scale"] * scale if params["crease_scale"] else None)
     a = dg.similarity_matrix(links, w, n_faces)
+    # The plain length of every link, in the weights' unit: each split's cut
+    # length and crease strength (the mean similarity factor along the cut).
+    plain = dg.similarity_matrix(links, np.maximum(links.lengths / unit, 1e-300), n_faces)
     volume = areas / areas.sum() if by_area else None  # None: the weighted degree
     watch.lap("graph")
 
-    min_faces = max(int(params["min_faces"]),
-                    int(np.ceil(params["min_fraction"] * n_faces)), 1)
-    min_area = float(params["min_fraction"])
+    # Automatic mode: parts under min_fragment_fraction of the area are not cut
+    # off at all (merging them afterwards would change the count of every level).
+    smallest = params["min_fraction"] if n_segments is not None else \
+        max(params["min_fraction"], params["min_fragment_fraction"])
+    min_faces = max(int(params["min_faces"]), int(np.ceil(smallest * n_faces)), 1)
+    min_area = float(smallest)
     if n_segments is not None:
         # A requested count must stay reachable: parts may get as small as a
         # quarter of the average part.
@@ -282,6 +314,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         m = int(groups.max()) + 1
         face_volume = np.asarray(a.sum(axis=1)).ravel() if volume is None else volume
         base = aggregate_graph(a, groups, m)
+        plain = aggregate_graph(plain, groups, m)
         base_area = np.bincount(groups, weights=areas, minlength=m)
         base_volume = np.bincount(groups, weights=face_volume, minlength=m)
         base_faces = np.bincount(groups, minlength=m)
@@ -292,6 +325,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
         coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]))
         graph, g_area, g_volume = coarse.adjacency, coarse.area, coarse.volume
+        plain = aggregate_graph(plain, coarse.groups, graph.shape[0])
         node_faces = np.bincount(coarse.groups, weights=base_faces,
                                  minlength=graph.shape[0]).astype(np.int64)
     watch.lap("coarsen")
@@ -304,15 +338,13 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         progress=progress, node_faces=node_faces, balance=float(params["balance"]),
         forced_score=params["forced_score"], forced_balance=params["forced_balance"],
         size=g_area / g_area.sum() if by_area else None, min_size=min_area if by_area else None,
-        mass=g_area if by_area else None)
+        mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]))
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
-    post = _Postprocess(base, base_area, int(params["refine_rounds"]),
-                        float(params["min_fragment_fraction"]) if n_segments is None else 0.0,
-                        enabled=bool(params["refine_rounds"]) or coarse is not None
-                        or params["min_fragment_fraction"] > 0, project=groups,
-                        partner=prep.partner)
+    post = _Postprocess(base, base_area, int(params["refine_rounds"]), 0.0,
+                        enabled=bool(params["refine_rounds"]) or coarse is not None,
+                        project=groups, partner=prep.partner)
     labels = post(hier.labels())
     watch.lap("refine")
     # The eigensolves are part of "cuts"; report them as their own stage.
