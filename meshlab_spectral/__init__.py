@@ -8,6 +8,7 @@ The numerical core (numpy/scipy, no pymeshlab) takes arrays::
 The pymeshlab layer works on a MeshSet and writes the result back::
 
     meshlab_spectral.apply(ms, n_segments=6)   # face quality, colour, attributes
+    ms.compute_segmentation_by_spectral_shape_index_per_face(segments=6)  # the same, as a filter
 
 Layout (one folder per room, in the order data flows): ``core`` (numerical
 core), ``meshlab`` (pymeshlab host layer, MLX scripts, file formats),
@@ -35,6 +36,11 @@ _PUBLIC = {
     "load_meshset": "meshlab.io",
     "save_meshset": "meshlab.io",
     "principal_curvatures": "meshlab.curvature",
+    "register": "meshlab.native",
+    "apply_filter": "meshlab.native",
+    "load_filter_script": "meshlab.native",
+    "apply_filter_script": "meshlab.native",
+    "clear_filter_script": "meshlab.native",
     "MeshError": "errors",
     "ParameterError": "errors",
     "ScriptError": "errors",
@@ -99,6 +105,12 @@ def __getattr__(name):
     if name in MOVED_MODULES:
         return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+if sys.modules.get("pymeshlab") is not None:
+    # Imported after pymeshlab: bind the package's filter on MeshSet right away
+    # (cheap now); otherwise the first use of pymeshlab by the package does it.
+    importlib.import_module(f"{__name__}.meshlab.io")._pymeshlab()
 
 
 def __dir__():

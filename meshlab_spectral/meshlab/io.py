@@ -26,9 +26,17 @@ __all__ = ["LoadedMesh", "load_mesh_file", "load_meshset", "mesh_arrays", "save_
            "keep_cwd"]
 
 
+_REGISTERED = []
+
+
 def _pymeshlab():
+    """pymeshlab, with the package's filters bound on MeshSet (the first time)."""
     import pymeshlab
 
+    if not _REGISTERED:
+        from .native import register
+
+        _REGISTERED.append(register())
     return pymeshlab
 
 
