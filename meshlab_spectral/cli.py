@@ -124,6 +124,45 @@ def _jobs_arg(text):
     return n
 
 
+def _levels_arg(text):
+    """``all``, ``A..B`` or ``A,B,C``: which levels of the hierarchy to write."""
+    text = text.strip()
+    if text == "all":
+        return ("all",)
+    try:
+        if ".." in text:
+            lo, hi = (int(x) for x in text.split("..", 1))
+            if not 1 <= lo <= hi:
+                raise ValueError
+            return ("range", lo, hi)
+        ks = sorted({int(x) for x in text.split(",")})
+        if not ks or ks[0] < 1:
+            raise ValueError
+        return ("list",) + tuple(ks)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 'all', 'A..B' or 'A,B,...' with counts >= 1, "
+                                         f"got {text!r}") from None
+
+
+def _resolve_levels(spec, n_levels):
+    if spec[0] == "all":
+        return list(range(1, n_levels + 1))
+    if spec[0] == "range":
+        return list(range(spec[1], min(spec[2], n_levels) + 1))
+    return [k for k in spec[1:] if k <= n_levels]
+
+
+def _pattern_arg(text):
+    from .meshlab.mlx import check_pattern
+
+    try:
+        base = os.path.basename(text)
+        check_pattern(base)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _option_arg(text):
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"needs NAME=VALUE, got {text!r}")
@@ -208,6 +247,14 @@ def _build_parser():
     s.add_argument("--ascii", action="store_true",
                    help="write PLY as text (readers such as meshio cannot read pymeshlab's binary "
                         "PLY with face properties)")
+    s.add_argument("--levels", type=_levels_arg, metavar="all|A..B|A,B,...",
+                   help="also write these levels of the hierarchy: a face attribute "
+                        "{attribute}_k{K} per level (PLY face properties) and, with --seg, one "
+                        "column per level. The hierarchy holds the levels 1..K of a run with -k K, and "
+                        "a few levels finer than its result for an automatic run; others are skipped")
+    s.add_argument("--parts", type=_pattern_arg, metavar="PATTERN",
+                   help="also write one mesh per part, e.g. 'parts/{stem}_{i}.ply' ({i}: the "
+                        "segment id, {stem}: the input's name; nothing else in braces)")
     s.add_argument("--overwrite", action="store_true",
                    help="replace existing output files (OUT may then be the input itself)")
     _add_common(s)
@@ -441,14 +488,19 @@ def _segment_kwargs(args):
 
 
 def cmd_segment(args):
+    import numpy as np
+
     from .core.presets import resolve_options
     from .meshlab import fileio
     from .meshlab.filter import apply
     from .meshlab.io import load_mesh_file, save_meshset
+    from .meshlab.mlx import fill_pattern
 
     resolve_options(args.preset, dict(args.option))  # bad options before any work
     out, seg_path, json_path = check_outputs([args.output, args.seg, args.json], [args.input],
                                              args.overwrite, mesh_outputs=[args.output])
+    if args.parts:
+        check_outputs([], [], args.overwrite, mesh_outputs=[args.parts])
     lm = load_mesh_file(args.input)
     for note in lm.notes:
         log.info("%s: %s", args.input, note)
@@ -456,18 +508,55 @@ def cmd_segment(args):
     t = time.perf_counter()
     with _quiet_fds(args.quiet):
         res = apply(lm.meshset, n_segments=args.segments, progress=prog,
-                    face_groups=lm.face_of_triangle, name=args.input, **_segment_kwargs(args))
+                    face_groups=lm.face_of_triangle, name=args.input,
+                    split_layers=bool(args.parts), **_segment_kwargs(args))
     prog.close()
     seg = res.segmentation
-    save_meshset(lm.meshset, out, **_save_options(out, args))
+    ms = lm.meshset
+    # Every file this run writes is known now: refuse any that exists before writing one.
+    part_paths = []
+    if args.parts:
+        stem = os.path.splitext(os.path.basename(args.input))[0]
+        part_paths = [os.path.abspath(fill_pattern(args.parts, i, stem))
+                      for i in range(len(res.layer_ids))]
+        check_outputs(part_paths + [out], [args.input], args.overwrite)
+    levels = _resolve_levels(args.levels, seg.n_levels) if args.levels else []
+    columns = [lm.input_labels(seg.labels_at(k)) for k in levels]
+    save = _save_options(out, args)
+    if levels:
+        m = ms.current_mesh()
+        names = [res.attributes["label"]]
+        for k in levels:
+            name = f"{res.attributes['label']}_k{k}"
+            m.add_face_custom_scalar_attribute(seg.labels_at(k).astype(np.float64), name)
+            names.append(name)
+        if out.lower().endswith(".ply"):
+            save.update({f"__ca_fs__{n}": True for n in names})
+    for layer, path in zip(res.layer_ids, part_paths):
+        ms.set_current_mesh(layer)
+        save_meshset(ms, path, **_save_options(path, args))
+    if res.layer_ids:
+        ms.set_current_mesh(res.mesh_id)
+    save_meshset(ms, out, **save)
     if seg_path:
-        fileio.write_seg(lm.input_labels(seg.labels), seg_path)
+        if levels:
+            text = (f"# levels {' '.join(map(str, levels))} (one column per level, one line per "
+                    "face)\n" + "\n".join(" ".join(map(str, row))
+                                           for row in np.stack(columns, axis=1).tolist()) + "\n")
+            fileio.write_text(seg_path, text)
+        else:
+            fileio.write_seg(lm.input_labels(seg.labels), seg_path)
     if json_path:
         summary = segmentation_summary(seg, args.input)
         summary["attributes"] = res.attributes
-        summary["notes"] = lm.notes
+        summary["notes"] = lm.notes + seg.notes
+        summary["tree"] = seg.tree()
+        summary["levels_written"] = levels
+        summary["parts_written"] = part_paths
         fileio.write_text(json_path, json.dumps(summary, indent=1))
     if not args.quiet:
+        for note in seg.notes:
+            print(f"{args.input}: repaired: {note}", file=sys.stderr)
         print(f"{args.input}: {lm.n_input_faces} faces -> {seg.n_segments} segments "
               f"({time.perf_counter() - t:.2f} s) -> {out}", file=sys.stderr)
     return EXIT_OK

@@ -176,18 +176,25 @@ class Hierarchy:
         """Node labels with the splits kept by :meth:`splits_at_score`."""
         return self._labels_of(self.splits_at_score(max_score))
 
-    def _labels_of(self, split_indices):
+    def leaf_ids(self, n_segments=None):
+        """The hierarchy node (leaf at that level) holding each graph node, shape (n,)."""
+        if n_segments is None:
+            n_segments = self.n_chosen or self.max_segments
+        return self._leaves_of(range(int(n_segments) - 1))
+
+    def _leaves_of(self, split_indices):
         leaves = {0}
         for i in split_indices:
             s = self.splits[i]
             leaves.remove(s.node)
             leaves.update(s.children)
-        labels = np.empty(self.nodes[0].faces.size, np.int64)
-        for i, node in enumerate(sorted(leaves)):
-            labels[self.nodes[node].faces] = i
-        if self.face_map is not None:
-            labels = labels[self.face_map]
-        return canonical_labels(labels)
+        ids = np.empty(self.nodes[0].faces.size, np.int64)
+        for node in leaves:
+            ids[self.nodes[node].faces] = node
+        return ids if self.face_map is None else ids[self.face_map]
+
+    def _labels_of(self, split_indices):
+        return canonical_labels(self._leaves_of(split_indices))
 
 
 def canonical_labels(labels):

@@ -95,6 +95,64 @@ class Segmentation:
     def _finish(self, labels):
         return self.postprocess(labels) if self.postprocess is not None else labels
 
+    def tree(self):
+        """The hierarchy as a JSON-ready dict.
+
+        Returns
+        -------
+        dict with ``nodes`` (each: ``id``, ``parent`` (-1 for the root),
+        ``children`` ([] for a leaf), ``depth``, ``area`` (fraction of the
+        surface), ``faces`` (input faces it holds), and for split
+        nodes the split's ``order``, ``kind``, ``ratio``, ``score``, ``cut``,
+        ``length`` and ``crease``), ``chosen`` (the segment count of
+        ``labels``), ``levels`` (the largest count available), and ``labels``:
+        for every leaf of the chosen level, the final label most of its faces
+        carry (the boundary clean-up can move a few faces).
+        """
+        h = self.hierarchy
+        total = h.nodes[0].area or 1.0
+        split_of = {sp.node: (i, sp) for i, sp in enumerate(h.splits)}
+        # Input faces per recursion node (nodes may be coarse aggregates or polygons).
+        n_base = h.face_map.size if h.face_map is not None else h.nodes[0].faces.size
+        base = self._input_face_raw(np.arange(n_base))
+        graph_node = h.face_map[base] if h.face_map is not None else base
+        per_node = np.bincount(graph_node, minlength=h.nodes[0].faces.size)
+        nodes = []
+        for node in h.nodes:
+            d = {"id": node.id, "parent": node.parent, "children": list(node.children or []),
+                 "depth": node.depth, "area": node.area / total,
+                 "faces": int(per_node[node.faces].sum())}
+            if node.id in split_of:
+                i, sp = split_of[node.id]
+                d.update(order=i, kind=sp.kind, ratio=_num(sp.ratio), score=_num(sp.score),
+                         cut=_num(sp.cut), length=_num(sp.length), crease=_num(sp.crease))
+            nodes.append(d)
+        chosen = h.n_chosen or h.max_segments
+        final = self.labels_at(chosen)
+        # The final label of a leaf: the most common label among the input faces
+        # whose graph node belongs to it (the clean-up may move a few faces).
+        face_leaf = self._input_face_raw(h.leaf_ids(chosen))
+        labels_of_leaf = {}
+        for leaf in np.unique(face_leaf):
+            labels_of_leaf[str(int(leaf))] = int(np.bincount(final[face_leaf == leaf]).argmax())
+        return {"nodes": nodes, "chosen": chosen, "levels": h.max_segments,
+                "labels": labels_of_leaf}
+
+    def _input_face_raw(self, raw):
+        """Graph-node labels moved to the input faces (without the boundary clean-up)."""
+        post = self.postprocess
+        lab = np.asarray(raw)
+        if post is not None and post.project is not None:
+            lab = lab[post.project]
+        if post is not None and post.partner is not None:
+            lab = lab[post.partner]
+        return lab
+
+
+def _num(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
+
 
 def smooth_face_values(values, adjacency, areas, rounds):
     """Area-weighted averaging of per-face values over the dual graph.

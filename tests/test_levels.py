@@ -1,0 +1,62 @@
+"""The hierarchy as an output: --levels, --parts, the --json tree, as a user types them."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+CLI = shutil.which("meshlab-spectral", path=os.path.dirname(sys.executable)) or "meshlab-spectral"
+
+
+def run(*args, cwd):
+    return subprocess.run([CLI, *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_levels_parts_and_tree(sample_path, tmp_path):
+    plyfile = pytest.importorskip("plyfile")
+    (tmp_path / "parts").mkdir()
+    r = run("segment", sample_path, "o.ply", "--levels", "all", "--seg", "o.seg", "--json",
+            "o.json", "--parts", "parts/{stem}_{i}.ply", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o.json").read_text())
+    tree, k = summary["tree"], summary["n_segments"]
+    levels = summary["levels_written"]
+    assert levels == list(range(1, tree["levels"] + 1)) and tree["levels"] > k  # automatic: finer too
+    # A second PLY reader sees one face property per level, each with exactly K labels.
+    faces = plyfile.PlyData.read(str(tmp_path / "o.ply"))["face"].data
+    for lv in levels:
+        assert np.unique(faces[f"segment_k{lv}"]).size == lv
+    assert np.array_equal(faces[f"segment_k{k}"], faces["segment"])
+    # .seg: one column per level, one line per face
+    cols = np.loadtxt(tmp_path / "o.seg", dtype=int, comments="#")
+    assert cols.shape == (9408, len(levels))
+    assert np.array_equal(cols[:, levels.index(k)], faces["segment"].astype(int))
+    # one mesh per part, together all the faces, each with one label
+    parts = sorted((tmp_path / "parts").glob("human_*.ply"))
+    assert len(parts) == k
+    sizes = [plyfile.PlyData.read(str(p))["face"].count for p in parts]
+    assert sum(sizes) == 9408 and sorted(sizes) == sorted(np.bincount(faces["segment"].astype(int)))
+    # the tree: parents and children agree, leaves of the chosen level map onto 0..k-1
+    nodes = {n["id"]: n for n in tree["nodes"]}
+    for n in nodes.values():
+        for c in n["children"]:
+            assert nodes[c]["parent"] == n["id"]
+        if n["children"]:
+            assert sum(nodes[c]["faces"] for c in n["children"]) == n["faces"]
+    assert nodes[0]["faces"] == 9408 and sorted(tree["labels"].values()) == list(range(k))
+    # nothing is written when a part file exists already
+    again = run("segment", sample_path, "o2.ply", "--parts", "parts/{stem}_{i}.ply", cwd=tmp_path)
+    assert again.returncode == 5 and not (tmp_path / "o2.ply").exists()
+
+
+def test_bad_level_and_pattern_specs_are_usage_errors(sample_path, tmp_path):
+    for args in (("--levels", "0..3"), ("--levels", "three"), ("--parts", "p_{k}.ply"),
+                 ("--parts", "p.ply")):
+        r = run("segment", sample_path, "o.ply", *args, cwd=tmp_path)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr)
+    assert not (tmp_path / "o.ply").exists()
