@@ -1,4 +1,4 @@
-"""Command line: ``meshlab-spectral {segment,info,run,render,benchmark,batch}``.
+"""Command line: ``meshlab-spectral {segment,info,run,render,view,batch,benchmark}``.
 
 Exit codes (stable, for shell scripts):
 
@@ -304,6 +304,29 @@ def _build_parser():
     v.add_argument("--overwrite", action="store_true", help="replace an existing picture")
     _add_common(v)
     add_segment_options(v)
+
+    vw = sub.add_parser("view", formatter_class=_Formatter,
+                        help="choose the number of parts by looking: an HTML page or a desktop viewer",
+                        description="Segment IN and open its hierarchy in a viewer with a slider "
+                                    "over the number of parts and a button that saves the chosen "
+                                    "level as a .seg file: a self-contained HTML page (plotly, works "
+                                    "offline; OUT.html#parts=K opens at K parts) or, with "
+                                    "--desktop, polyscope's window. Needs the views extra: pip "
+                                    "install 'meshlab-spectral[views]'.")
+    vw.add_argument("input", metavar="IN", help="mesh file")
+    vw.add_argument("output", metavar="OUT.html", nargs="?",
+                    help="the HTML page to write (not with --desktop)")
+    vw.add_argument("--desktop", action="store_true",
+                    help="open polyscope's window instead of writing a page")
+    vw.add_argument("--save", metavar="FILE.seg", default=None,
+                    help="with --desktop: where the save button writes (default: IN's name + .seg)")
+    vw.add_argument("--segments", "-k", type=_segments_arg, default=None, metavar="K|auto",
+                    help="the starting number of segments (default: auto)")
+    vw.add_argument("--up", default="auto", choices=["auto", "x", "y", "z"],
+                    help="up axis (auto: y for OBJ-family formats, z otherwise)")
+    vw.add_argument("--overwrite", action="store_true", help="replace an existing page")
+    _add_common(vw)
+    add_segment_options(vw)
 
     bt = sub.add_parser("batch", formatter_class=_Formatter,
                         help="segment every mesh of a folder or glob (resumable)",
@@ -626,9 +649,51 @@ def cmd_render(args):
     up = up_axis_for(args.input) if args.up == "auto" else args.up
     log.info("%s: drawing with %s up", args.input, up)
     try:
-        render_views(v, f, colors, out, title=title, vertical=up)
+        with _quiet_fds(args.quiet):
+            how = render_views(v, f, colors, out, title=title, vertical=up)
     except ImportError:
-        raise ParameterError("render needs matplotlib: pip install 'meshlab-spectral[render]'") from None
+        raise ParameterError("render needs matplotlib (pip install 'meshlab-spectral[render]'), "
+                             "or polyscope for large meshes ('meshlab-spectral[views]')") from None
+    log.info("%s: drawn with %s", args.input, how)
+    return EXIT_OK
+
+
+def cmd_view(args):
+    from .meshlab.filter import segment_meshset
+    from .meshlab.io import load_mesh_file
+    from .views.render import up_axis_for
+
+    if not args.desktop and not args.output:
+        raise ParameterError("view needs OUT.html (or --desktop)")
+    out = None
+    if args.output:
+        out, = check_outputs([args.output], [args.input], args.overwrite)
+    lm = load_mesh_file(args.input)
+    m = lm.meshset.current_mesh()
+    with _quiet_fds(args.quiet):
+        seg = segment_meshset(lm.meshset, args.segments, face_groups=lm.face_of_triangle,
+                              **_segment_kwargs(args))
+    up = up_axis_for(args.input) if args.up == "auto" else args.up
+    stem = os.path.splitext(os.path.basename(args.input))[0]
+    try:
+        if args.desktop:
+            from .views.polyscope_view import show
+
+            level = show(m.vertex_matrix(), m.face_matrix(), seg,
+                         save_path=args.save or f"{stem}.seg")
+            print(f"{args.input}: last level shown {level} parts", file=sys.stderr)
+        else:
+            from .views.html import write_html
+
+            write_html(m.vertex_matrix(), m.face_matrix(), seg, out,
+                       title=f"{os.path.basename(args.input)}: {seg.n_segments} parts", up=up,
+                       stem=stem)
+            if not args.quiet:
+                print(f"{args.input}: {seg.n_segments} parts, levels 1..{seg.n_levels} -> {out}",
+                      file=sys.stderr)
+    except ImportError:
+        raise ParameterError("view needs the views extra: pip install 'meshlab-spectral[views]'") \
+            from None
     return EXIT_OK
 
 
@@ -689,7 +754,7 @@ def cmd_benchmark(args):
 
 
 COMMANDS = {"segment": cmd_segment, "info": cmd_info, "run": cmd_run, "render": cmd_render,
-            "batch": cmd_batch, "benchmark": cmd_benchmark}
+            "view": cmd_view, "batch": cmd_batch, "benchmark": cmd_benchmark}
 
 
 def _configure_logging(verbose, quiet):

@@ -47,3 +47,22 @@ def star_path(tmp_path_factory):
 
 def face_centers(v, f):
     return np.asarray(v)[np.asarray(f)].mean(axis=1)
+
+
+def hue_matches(png, rgb, tol=0.025):
+    """Coloured pixels of a picture whose hue is the hue of ``rgb`` (0..255).
+
+    Renderers shade and tone-map colours (polyscope's materials), so only the
+    hue of a segment colour survives reliably.
+    """
+    import colorsys
+
+    import matplotlib.colors
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(png))[:, :, :3].reshape(-1, 3).astype(float)
+    hsv = matplotlib.colors.rgb_to_hsv(img)
+    h0 = colorsys.rgb_to_hsv(*(np.asarray(rgb, float) / 255.0))[0]
+    dh = np.abs(hsv[:, 0] - h0)
+    dh = np.minimum(dh, 1 - dh)
+    return int(((dh < tol) & (hsv[:, 1] > 0.25) & (hsv[:, 2] > 0.2)).sum())

@@ -12,6 +12,8 @@ from meshlab_spectral.cli import main
 from meshlab_spectral.core import synthetic
 from meshlab_spectral.meshlab.filter import palette
 
+from conftest import hue_matches
+
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
 
@@ -279,29 +281,19 @@ def test_cli_segment_outputs_and_exit_codes(sample_path, tmp_path, capsys):
     assert main(["segment", sample_path, str(tmp_path / "y.ply"), "-o", "colour=1", "-q"]) == 2
 
 
-def _hue_pixels(png, rgb, tol=0.03):
-    """Pixels whose colour is ``rgb`` (0..255) times some shading factor."""
-    import matplotlib.image
-
-    img = matplotlib.image.imread(str(png))[:, :, :3].reshape(-1, 3).astype(float)
-    target = np.asarray(rgb, float) / 255.0
-    scale = (img @ target) / (target @ target)  # best shading factor per pixel
-    return int((np.linalg.norm(img - scale[:, None] * target, axis=1) < tol)[scale > 0.2].sum())
-
-
 def test_cli_render_draws_the_colours_in_the_file(sample_path, tmp_path):
     seg = tmp_path / "seg4.ply"
     assert main(["segment", sample_path, str(seg), "-k", "4", "-q"]) == 0
     out = tmp_path / "r.png"
     assert main(["render", str(seg), str(out), "-q"]) == 0
     pal = palette(6)
-    drawn = [_hue_pixels(out, c) for c in pal]
+    drawn = [hue_matches(out, c) for c in pal]
     # the four segment colours are drawn, the fifth and sixth palette colours are not
     assert min(drawn[:4]) > 200 and max(drawn[4:]) < 20, drawn
     # --segment segments again: asked for 6, six colours appear
     out6 = tmp_path / "r6.png"
     assert main(["render", str(seg), str(out6), "--segment", "-k", "6", "-q"]) == 0
-    assert min(_hue_pixels(out6, c) for c in pal) > 100
+    assert min(hue_matches(out6, c) for c in pal) > 100
     # an unsegmented mesh has no colours to draw: a clear error, no picture
     assert main(["render", sample_path, str(tmp_path / "none.png"), "-q"]) == 3
     assert not (tmp_path / "none.png").exists()

@@ -73,10 +73,14 @@ class _Slot:
     def __init__(self, memory_limit_mb, env):
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
+        # The parent's sys.path before anything is imported (python -m would put the
+        # working directory first and could import another copy of the package).
+        boot = (f"import sys; sys.path[:] = {list(sys.path)!r}; "
+                "from meshlab_spectral.runs.worker import main; "
+                f"main([{str(to_child_r)!r}, {str(from_child_w)!r}])")
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "meshlab_spectral.runs.worker", str(to_child_r),
-                 str(from_child_w)],
+                [sys.executable, "-c", boot],
                 pass_fds=(to_child_r, from_child_w), env=env, stdin=subprocess.DEVNULL,
                 close_fds=True)
         finally:
@@ -112,6 +116,32 @@ class _Slot:
                 pass
 
 
+def _importable(func):
+    """``func``, importable by name in a worker.
+
+    A function of the script being run lives in ``__main__``, which a worker
+    cannot import; it is re-imported from the script's file under the file's
+    name (the script's ``if __name__ == "__main__"`` part does not run).
+    """
+    if getattr(func, "__module__", None) != "__main__":
+        return func
+    main = sys.modules["__main__"]
+    path = getattr(main, "__file__", None)
+    if not path:
+        raise ValueError(f"{func.__name__} is defined in an interactive __main__: move it into "
+                         "a module the workers can import")
+    import importlib.util
+
+    name = os.path.splitext(os.path.basename(path))[0]
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return getattr(module, func.__name__)
+
+
 def worker_env():
     """The workers' environment: the caller's, with one BLAS/OpenMP thread unless
     the caller chose a number (the pool is the parallelism)."""
@@ -124,10 +154,12 @@ def worker_env():
 def run_tasks(func, tasks, jobs=None, *, timeout=None, memory_limit_mb=None, on_result=None):
     """Run ``func(*args, **kwargs)`` for every task in worker processes.
 
-    Workers are fresh interpreters (``python -m meshlab_spectral.runs.worker``),
-    not multiprocessing children: the caller's ``__main__`` is never
-    re-executed, so this works from scripts without a ``__main__`` guard,
-    notebooks and standard input. The caller's environment is not changed.
+    Workers are fresh interpreters with the caller's ``sys.path`` (see
+    :mod:`.worker`), not multiprocessing children: the caller's ``__main__`` is
+    never re-executed, so this works from scripts without a ``__main__``
+    guard, notebooks and standard input. A function defined in the script
+    being run is imported from the script's file by name. The caller's
+    environment is not changed.
 
     Parameters
     ----------
@@ -144,6 +176,7 @@ def run_tasks(func, tasks, jobs=None, *, timeout=None, memory_limit_mb=None, on_
     """
     tasks = list(tasks)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(tasks) or 1))
+    func = _importable(func)
     env = worker_env()
     pending = list(reversed(tasks))
     slots = [_Slot(memory_limit_mb, env) for _ in range(jobs)]

@@ -1,4 +1,4 @@
-"""The worker process of :mod:`.pool`: ``python -m meshlab_spectral.runs.worker RFD WFD``.
+"""The worker process of :mod:`.pool` (started with the parent's ``sys.path``, then :func:`main`).
 
 A plain interpreter (not a multiprocessing child, so the parent's
 ``__main__`` is never re-executed) that reads ``(key, func, args, kwargs)``

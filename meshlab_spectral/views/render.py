@@ -1,8 +1,10 @@
-"""Headless pictures of segmented meshes with matplotlib (optional extra ``render``).
+"""Headless pictures of segmented meshes.
 
-pymeshlab cannot render without a display (``save_snapshot`` aborts), so the
-mesh is drawn as a ``Poly3DCollection`` with per-face colours and Lambert
-shading from a light at the camera, from a few view directions.
+pymeshlab cannot render without a display (``save_snapshot`` aborts). With
+polyscope (the ``views`` extra) and EGL, :mod:`.polyscope_view` draws every
+face; otherwise matplotlib (the ``render`` extra) draws a
+``Poly3DCollection`` with per-face colours and Lambert shading from a light
+at the camera, from a few view directions.
 """
 
 from __future__ import annotations
@@ -36,8 +38,17 @@ def _view_direction(elev, azim, vertical="z"):
 
 
 def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4.0, title=None,
-                 max_faces=400_000, vertical="z"):
+                 max_faces=400_000, vertical="z", backend="auto"):
     """Draw the mesh from several views into one PNG, written atomically.
+
+    With polyscope installed and an EGL (software OpenGL is enough), the
+    views are drawn by polyscope's headless backend: every face, a million
+    in seconds. Otherwise matplotlib draws them, from a seeded subset of
+    ``max_faces`` faces on larger meshes.
+
+    Returns
+    -------
+    str, the backend used: "polyscope" or "matplotlib".
 
     Parameters
     ----------
@@ -50,7 +61,18 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
     title : str, optional.
     max_faces : int, larger meshes are drawn from a random (seeded) subset of faces.
     vertical : {"x", "y", "z"}, the up axis (the PSB meshes are z-up).
+    backend : {"auto", "polyscope", "matplotlib"}
     """
+    if backend in ("auto", "polyscope"):
+        from . import polyscope_view
+
+        if polyscope_view.available():
+            polyscope_view.render_views(vertices, faces, face_colors, path,
+                                        azimuths=[a for _, a in views], size=int(size * 150),
+                                        title=title, vertical=vertical)
+            return "polyscope"
+        if backend == "polyscope":
+            raise ImportError("polyscope with an EGL backend is not available")
     # An explicit Agg canvas: pyplot and matplotlib.use() would change the
     # caller's backend and figure registry.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -95,3 +117,4 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
         fig.savefig(tmp, dpi=100)
 
     fileio.atomic_write(path, write)
+    return "matplotlib"

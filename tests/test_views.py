@@ -1,0 +1,114 @@
+"""Choosing the number of parts by looking: the HTML page, the polyscope viewer, the renderer."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import hue_matches
+
+CLI = shutil.which("meshlab-spectral", path=os.path.dirname(sys.executable)) or "meshlab-spectral"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def hue_pixels(png, rgb, tol=0.04):
+    """Pixels of colour ``rgb`` (0..255) up to a shading factor."""
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(png))[:, :, :3].reshape(-1, 3).astype(float)
+    target = np.asarray(rgb, float) / 255.0
+    scale = (img @ target) / (target @ target)
+    near = np.linalg.norm(img - scale[:, None] * target, axis=1) < tol
+    return int((near & (scale > 0.25) & (img.max(axis=1) < 0.97)).sum())
+
+
+@pytest.fixture(scope="module")
+def chain_mesh(tmp_path_factory):
+    """Three balls in a row along z: every part visible from the side."""
+    import pymeshlab
+
+    from meshlab_spectral.core import synthetic
+
+    v, f, _ = synthetic.sphere_chain(3, n_rings=90, n_around=36)
+    path = tmp_path_factory.mktemp("views") / "chain.ply"
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, f.astype(np.int32)))
+    ms.save_current_mesh(str(path))
+    return path
+
+
+def shoot(url, png, tmp):
+    subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                    "--no-first-run", "--disable-background-networking",
+                    "--disable-component-update", "--disable-sync", f"--user-data-dir={tmp}",
+                    "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
+                    "--window-size=900,800", "--virtual-time-budget=10000",
+                    f"--screenshot={png}", url], capture_output=True, timeout=120)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium")
+def test_html_page_shows_the_chosen_level_at_two_slider_positions(chain_mesh, tmp_path):
+    pytest.importorskip("plotly")
+    from meshlab_spectral.meshlab.filter import palette
+
+    page = tmp_path / "chain.html"
+    r = subprocess.run([CLI, "view", str(chain_mesh), str(page), "-k", "3", "-q"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    html = page.read_text()
+    # self-contained: plotly.js is inline, nothing is fetched
+    assert not re.search(r'<script[^>]+src="https?://', html) and "Plotly.newPlot" in html
+    pal = palette(3)
+    for k in (1, 3):
+        png = tmp_path / f"shot{k}.png"
+        shoot(f"file://{page}#parts={k}", png, tmp_path / f"profile{k}")
+        seen = [hue_pixels(png, c) for c in pal]
+        assert sum(n > 500 for n in seen) == k, (k, seen)
+
+
+def test_polyscope_level_viewer_on_the_mock_backend(chain_mesh, tmp_path):
+    pytest.importorskip("polyscope")
+    code = f"""
+import numpy as np, polyscope as ps
+import meshlab_spectral as mls
+from meshlab_spectral.views.polyscope_view import LevelViewer
+from meshlab_spectral.meshlab.fileio import read_seg
+ps.init("openGL_mock")
+ms = mls.load_meshset({str(chain_mesh)!r}); m = ms.current_mesh()
+seg = mls.segment_meshset(ms, 3)
+viewer = LevelViewer(m.vertex_matrix(), m.face_matrix(), seg, save_path={str(tmp_path / 'level.seg')!r})
+viewer.set_level(2)
+saved = read_seg(viewer.save(), len(seg.labels))
+assert np.array_equal(saved, seg.labels_at(2))
+viewer.set_level(99)   # clamped to the deepest level
+assert viewer.level == seg.n_levels
+ps.set_user_callback(viewer.callback)
+ps.frame_tick()        # the callback draws its slider and button
+print("ok", seg.n_levels)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1].split()[0] == "ok"
+
+
+def test_render_draws_every_face_with_polyscope(chain_mesh, tmp_path):
+    pytest.importorskip("polyscope")
+    from meshlab_spectral.meshlab.filter import palette
+    from meshlab_spectral.views import polyscope_view
+
+    code = ("from meshlab_spectral.views import polyscope_view as p\n"
+            "print(p.available())")
+    ok = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout
+    if "True" not in ok:
+        pytest.skip("no EGL for polyscope here")
+    seg = tmp_path / "seg.ply"
+    assert subprocess.run([CLI, "segment", str(chain_mesh), str(seg), "-k", "3", "-q"]).returncode == 0
+    png = tmp_path / "r.png"
+    r = subprocess.run([CLI, "render", str(seg), str(png), "-v"], capture_output=True, text=True)
+    assert r.returncode == 0 and "drawn with polyscope" in r.stderr, r.stderr
+    seen = [hue_matches(png, c) for c in palette(4)]
+    assert min(seen[:3]) > 500 and seen[3] < 50, seen
