@@ -32,6 +32,7 @@ __all__ = [
     "FaceLinks",
     "manifold_links",
     "face_links",
+    "sharp_creases",
     "face_adjacency",
     "face_normals",
     "dihedral_angles",
@@ -319,7 +320,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
-                 normals=None, length_unit=None, crease_length=None):
+                 normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -341,12 +342,12 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     normals : (n_faces, 3) float array, optional
     length_unit : float, optional; the mean edge length by default (which
         depends on the triangle count), e.g. the average radius instead.
-    crease_length : float, optional
-        Measure a crease by how much the surface bends over this length: the
-        dihedral angle ``theta`` of a pair whose centroids are ``d`` apart
-        counts as ``min(theta * crease_length / d, pi)``. A smooth groove of
-        radius ``r`` then counts ``crease_length / r`` however finely it is
-        meshed (per edge, ``theta ~ d / r``). Default: the angle per edge.
+    sharp_angle : float, degrees; a manifold edge whose dihedral angle
+        (convex or concave) is at least this while every other edge of its two
+        faces bends less than a third as much is a sharp crease (CAD-like
+        geometry: smooth or flat patches meeting at an edge; a coarsely
+        sampled curve bends its neighbouring edges alike), and its weight is
+        multiplied by ``sharp_weight``. 0 switches it off.
 
     Returns
     -------
@@ -359,14 +360,11 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
     if concavity or convexity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
-        if crease_length is not None:
-            v = np.asarray(vertices, np.float64)
-            c = v[np.asarray(faces)].mean(axis=1)
-            d = np.linalg.norm(c[links.pairs[:, 0]] - c[links.pairs[:, 1]], axis=1)
-            theta = np.clip(theta * crease_length / np.maximum(d, 1e-12 * crease_length),
-                            -np.pi, np.pi)
         scale = np.where(theta < 0, concavity, convexity)
         w = w * np.exp(-scale * np.abs(theta) / np.pi)
+    if sharp_angle:
+        sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals)
+        w = np.where(sharp, w * sharp_weight, w)
     # A speck is held by its nearest component whatever the geometry between them.
     w = np.where(links.kind == SPECK, 1.0, w)
     if edge_length:
@@ -376,6 +374,39 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         w = w * (links.lengths / length_unit)
     # Strictly positive weights keep the graph's connectivity intact.
     return np.maximum(w, 1e-12)
+
+
+def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None):
+    """Manifold edges that are sharp creases: bent at least ``min_angle`` (radians,
+    either sign) and ``ratio`` times more than any other edge of their two faces.
+
+    Returns
+    -------
+    (n_links,) bool array.
+    """
+    theta = np.abs(dihedral_angles(vertices, faces, links, normals=normals))
+    edge = links.kind == EDGE
+    theta_e = np.where(edge, theta, 0.0)
+    n = links.pairs.shape[0]
+    ends = np.concatenate([links.pairs[:, 0], links.pairs[:, 1]])
+    vals = np.concatenate([theta_e, theta_e])
+    link = np.concatenate([np.arange(n), np.arange(n)])
+    order = np.lexsort((-vals, ends))
+    e, v = ends[order], vals[order]
+    first = np.ones(order.size, bool)
+    first[1:] = e[1:] != e[:-1]
+    start = np.flatnonzero(first)
+    count = np.diff(np.append(start, order.size))
+    group = np.repeat(np.arange(start.size), count)
+    top = v[start][group]
+    second = np.where(count > 1, v[np.minimum(start + 1, order.size - 1)], 0.0)[group]
+    # The largest bend of the face's other edges.
+    is_top = np.zeros(order.size, bool)
+    is_top[start] = True
+    others = np.where(is_top, second, top)
+    other = np.zeros(n)
+    np.maximum.at(other, link[order], others)
+    return edge & (theta >= min_angle) & (theta >= ratio * other)
 
 
 def similarity_matrix(adjacency, weights, n_faces):

@@ -25,7 +25,8 @@ OPTION_DOCS = {
     "band_weight": "similarity of a pair in the band (the paper's 0.1)",
     "concavity": "strength of the dihedral-angle factor on concave edges (0 = off)",
     "convexity": "strength of the dihedral-angle factor on convex edges (0 = off)",
-    "crease_scale": "measure creases by the bend over this fraction of the average radius (0 = the angle per edge, which depends on the tessellation)",
+    "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces, is a sharp CAD crease (0 = off)",
+    "sharp_weight": "factor on the similarity of a sharp CAD crease",
     "edge_length": "weight pairs by the shared edge's length",
     "volume": "what a part weighs: degree (weighted degree, the paper) | area (surface area: embedding mass, sweep volume, minimum part, scores; cut lengths in average radii)",
     "balance": "exponent p of cut / (min vol^p * total^(1-p)); 1 = normalized Cheeger ratio",
@@ -37,8 +38,9 @@ OPTION_DOCS = {
     "forced_balance": "balance exponent of forced cuts (null = off): favours cutting off small pieces",
     "min_faces": "smallest part a cut may create, in faces",
     "min_fraction": "smallest part a cut may create, as a fraction of the mesh's faces (of its area with volume=area)",
-    "max_score": "automatic stopping: split only while ratio * sqrt(size) <= this (size: faces, or area fraction with volume=area)",
-    "max_segments": "cap on the number of segments in automatic mode",
+    "max_score": "automatic stopping: a cut is natural while ratio * sqrt(size) <= this (size: faces, or area fraction with volume=area)",
+    "stop_rule": "automatic stopping: first (stop at the first unnatural cut, in split order) | skip (pass over that part, go on with the others)",
+    "max_segments": "cap on the number of segments in automatic mode (finer levels are still recorded)",
     "solver": "eigensolver: auto | dense | eigsh | lobpcg",
     "warm_start": "start each eigensolve from the parent's face weights",
     "link_components": "link faces around non-manifold edges, nearby components and specks (see proximity, speck_fraction)",
@@ -60,7 +62,8 @@ PRESETS = {
         band_weight=0.1,
         concavity=0.0,
         convexity=0.0,
-        crease_scale=0.0,
+        sharp_angle=0.0,
+        sharp_weight=1.0,
         edge_length=False,
         volume="degree",
         balance=1.0,
@@ -71,6 +74,7 @@ PRESETS = {
         min_faces=1,
         min_fraction=0.0,
         max_score=0.15,
+        stop_rule="skip",
         forced_score=0.17,
         forced_balance=None,
         max_segments=64,
@@ -116,9 +120,15 @@ PRESETS["default"] = dict(
     forced_balance=0.2,
     refine_rounds=2,
     min_fragment_fraction=0.01,
-    # Calibrated on the tuning half (benchmarks/calibrate_auto.py): 0.14 puts
-    # the chosen count within 1.5x of the benchmark's k on most models.
-    max_score=0.14,
+    # Automatic mode, chosen on the tuning half from the deep hierarchies of
+    # benchmarks/auto_rules.py and checked on the real automatic path: stop at
+    # the first cut (cheapest first) scoring above 0.2.
+    max_score=0.2,
+    stop_rule="first",
+    # At most 12 parts in automatic mode: people made more on 9 % of the
+    # development models (the benchmark's k), and noisy or coarse real meshes
+    # otherwise shatter (the cow: 52 parts).
+    max_segments=12,
     # Solve on ~3000 aggregates for every mesh above 5000 faces, then refine on
     # the full mesh: on the 190 development models this scores the same as the
     # direct solve within 0.001 (1-RI 0.102 vs 0.101, benchmarks/results/ablation)
@@ -130,6 +140,11 @@ PRESETS["default"] = dict(
     link_components=True,
     explore=2.0,
 )
+
+#: CAD-like parts (planes and smooth patches meeting at sharp edges, e.g. the
+#: fandisk): the default plus sharp creases as boundaries. Not the default: on
+#: coarse organic meshes (the cow) isolated edges pass the sharpness test too.
+PRESETS["cad"] = dict(PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01)
 
 DEFAULT_PRESET = "default"
 
@@ -194,7 +209,10 @@ _CHECKS = {
     # Negative strengths weight edges up instead of down (measured in the tuning log).
     "concavity": _number(),
     "convexity": _number(),
-    "crease_scale": _number(0),
+    "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces, is a sharp CAD crease (0 = off)",
+    "sharp_weight": "factor on the similarity of a sharp CAD crease",
+    "sharp_angle": _number(0, 180),
+    "sharp_weight": _number(0, 1, lo_open=True),
     "edge_length": _flag,
     "volume": _choice("degree", "area"),
     "balance": _number(0, 1, lo_open=True),
@@ -207,6 +225,7 @@ _CHECKS = {
     "forced_score": _number(0, lo_open=True, inf=True),
     "forced_balance": _number(0, 1, lo_open=True, optional=True),
     "max_score": _number(0, lo_open=True, inf=True),
+    "stop_rule": _choice("first", "skip"),
     "max_segments": _number(1, integer=True),
     "solver": _choice("auto", "dense", "eigsh", "lobpcg"),
     "warm_start": _flag,

@@ -470,7 +470,8 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
                         min_faces=1, max_score=np.inf, max_segments=64,
                         multi_sweep=False, normalize=True, warm_start=True, progress=None,
                         node_faces=None, balance=1.0, forced_score=np.inf, forced_balance=None,
-                        size=None, min_size=None, mass=None, lengths=None, explore=1.0):
+                        size=None, min_size=None, mass=None, lengths=None, explore=1.0,
+                        stop_rule="skip"):
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -485,7 +486,8 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     n_vectors, solver, seed, multi_sweep, normalize : see :func:`best_cut`.
     min_faces : int, smallest side of a cut, in faces.
     max_score : float, stopping threshold on ``ratio * sqrt(n_leaf)`` (auto mode).
-    max_segments : int, cap of the automatic mode.
+    max_segments : int, cap of the automatic mode's count (the explored finer
+        levels may go beyond it, up to 64).
     warm_start : bool, start each child's eigensolve from the parent's ``y``.
     progress : callable(n_done, n_total), optional; ``n_total`` is None in automatic mode.
     balance : float, exponent of the generalised Cheeger ratio (1 = Cheeger).
@@ -503,6 +505,9 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
         default, or area fractions (tessellation-independent).
     min_size : float, smallest side in the unit of ``size`` (default ``min_faces``).
     mass : (n,) float array, optional, the embedding's mass (default: weighted degree).
+    stop_rule : {"skip", "first"}, automatic mode: pass over a leaf whose best
+        cut scores above ``max_score`` and go on with the others, or stop at
+        the first such cut in split order (see :func:`_next_split`).
     explore : float, automatic mode: after stopping, also record the cuts
         scoring up to ``explore * max_score`` (at most twice the chosen count
         plus two leaves), for finer levels; 1 records nothing more.
@@ -534,7 +539,7 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
                      lengths=None if lengths is None else sp.csr_matrix(lengths, dtype=np.float64))
     target = n_segments if n_segments is not None else max_segments
     while len(front.leaves) < target:
-        leaf = _next_split(front, split_order, n_segments, max_score)
+        leaf = _next_split(front, split_order, n_segments, max_score, stop_rule)
         if leaf is None:
             break
         front.split(leaf)
@@ -544,9 +549,9 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     if n_segments is None and explore > 1:
         # Keep going past the stopping point (cuts up to explore x the threshold):
         # finer levels for labels_at() / labels_at_score() without recomputing.
-        limit = min(max_segments, 2 * len(front.leaves) + 2)
+        limit = min(max(max_segments, 64), 2 * len(front.leaves) + 2)
         while len(front.leaves) < limit:
-            leaf = _next_split(front, split_order, None, explore * max_score)
+            leaf = _next_split(front, split_order, None, explore * max_score, stop_rule)
             if leaf is None:
                 break
             front.split(leaf)
@@ -559,12 +564,14 @@ def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
     return front.hierarchy
 
 
-def _next_split(front, split_order, n_segments, max_score):
+def _next_split(front, split_order, n_segments, max_score, stop_rule="skip"):
     """The leaf to split next, or None to stop.
 
     Disconnected leaves come first (zero-cost component splits), then the
     leaves in ``split_order``; the first whose candidate may be made wins. In
-    automatic mode a natural cut scoring above ``max_score`` may not. With a
+    automatic mode a cut scoring above ``max_score`` is not natural: with
+    ``stop_rule="skip"`` that leaf is passed over and the others go on, with
+    ``"first"`` the recursion stops at the first such cut in the order. With a
     count and no allowed cut left, the cheapest cut rejected for its small side
     is taken rather than falling short of the count.
     """
@@ -581,6 +588,8 @@ def _next_split(front, split_order, n_segments, max_score):
         if c.mask is None:
             continue
         if n_segments is None and c.kind == "cut" and c.score > max_score:
+            if stop_rule == "first":
+                return None  # the next cut in order is not natural: stop here
             continue
         return leaf
     if n_segments is not None:

@@ -344,7 +344,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
                         edge_length=params["edge_length"], length_unit=unit,
-                        crease_length=params["crease_scale"] * scale if params["crease_scale"] else None)
+                        sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"])
     a = dg.similarity_matrix(links, w, n_faces)
     # The plain length of every link, in the weights' unit: each split's cut
     # length and crease strength (the mean similarity factor along the cut).
@@ -396,7 +396,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         progress=progress, node_faces=node_faces, balance=float(params["balance"]),
         forced_score=params["forced_score"], forced_balance=params["forced_balance"],
         size=g_area / g_area.sum() if by_area else None, min_size=min_area if by_area else None,
-        mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]))
+        mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
+        stop_rule=params["stop_rule"])
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
