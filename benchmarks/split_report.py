@@ -12,7 +12,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from split import split_ids  # noqa: E402
 
-METRICS = ("RI_error", "HD", "Rm", "Rf", "CD", "GCE", "LCE", "NPRI")
+METRICS = ("RI_error", "HD", "Rm", "Rf", "CD", "GCE", "LCE", "NPRI", "GCE_faces", "LCE_faces")
 
 
 def split_means(results):

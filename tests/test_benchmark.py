@@ -144,3 +144,41 @@ def test_run_choice_script_names_a_missing_file(tmp_path):
                          capture_output=True, text=True)
     assert run.returncode == 2
     assert str(tmp_path / "B" / "7.seg") in run.stderr and "Traceback" not in run.stderr
+
+
+def test_human_row_matches_a_hand_computed_value(tmp_path):
+    # A tetrahedron with three "people": r0 = 0011, r1 = 0111, r2 = 0001.
+    # 1-RI: (r0, r1) = 3/6, (r0, r2) = 3/6, (r1, r2) = 4/6; leave-one-out means
+    # 1/2, 7/12, 7/12 -> the Human row is 5/9.
+    root = tmp_path / "data"
+    (root / "off").mkdir(parents=True)
+    (root / "off" / "7.off").write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n"
+                                         "3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+    seg = root / "seg" / "Benchmark" / "7"
+    seg.mkdir(parents=True)
+    for j, lab in enumerate(("0011", "0111", "0001")):
+        (seg / f"7_{j}.seg").write_text("\n".join(lab) + "\n")
+    (root / "nseg_x.tsv").write_text("id\tcategory\tk\n7\tTet\t2\n")
+    summary, failures = benchmark.run_benchmark(str(root), str(tmp_path / "out"), "paper", jobs=1)
+    assert not failures
+    assert summary["references"]["Human"]["overall"]["RI_error"] == pytest.approx(5 / 9)
+    # None (one segment) against the three: same-pair disagreement 4/6, 3/6, 3/6
+    assert summary["references"]["None"]["overall"]["RI_error"] == pytest.approx((4 + 3 + 3) / 18)
+
+
+def test_benchmark_reads_a_tar_archive_and_unpacks_only_the_ids_asked(tmp_path):
+    import tarfile
+
+    data = make_dataset(tmp_path / "psb")
+    archive = tmp_path / "psb-test.tar.xz"
+    with tarfile.open(archive, "w:xz") as tf:
+        tf.add(data / "off", arcname="off")
+        tf.add(data / "seg", arcname="seg")
+    (tmp_path / "nseg_test.tsv").write_text((data / "nseg_test.tsv").read_text())
+    out = tmp_path / "out"
+    assert main(["benchmark", "--data", str(archive), "--out", str(out), "--ids", "2",
+                 "--no-references", "-q"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert list(res["models"]) == ["2"]
+    unpacked = out / ".data" / "psb-test"
+    assert (unpacked / "off" / "2.off").exists() and not (unpacked / "off" / "1.off").exists()

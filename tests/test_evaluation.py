@@ -26,14 +26,15 @@ def brute_hamming(a, b, w):
     return (rm + rf) / 2, rm, rf
 
 
-def brute_consistency(a, b):
+def brute_consistency(a, b, w=None):
     n = len(a)
+    w = np.ones(n) if w is None else w
     if len(set(a)) in (1, n) or len(set(b)) in (1, n):
         return 0.0, 0.0
     def e(x, y, i):
-        rx = set(np.flatnonzero(x == x[i]))
-        ry = set(np.flatnonzero(y == y[i]))
-        return len(rx - ry) / len(rx)
+        rx = x == x[i]
+        ry = y == y[i]
+        return 1 - w[rx & ry].sum() / w[rx].sum()
     e12 = np.array([e(a, b, i) for i in range(n)])
     e21 = np.array([e(b, a, i) for i in range(n)])
     return min(e12.sum(), e21.sum()) / n, np.minimum(e12, e21).sum() / n
@@ -49,6 +50,18 @@ def test_metrics_match_brute_force(seed):
     assert ev.rand_index_error(a, b) == pytest.approx(brute_ri_error(a, b))
     assert ev.hamming_distance(a, b, w) == pytest.approx(brute_hamming(a, b, w))
     assert ev.consistency_error(a, b) == pytest.approx(brute_consistency(a, b))
+    assert ev.consistency_error(a, b, w) == pytest.approx(brute_consistency(a, b, w))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rand_index_and_contingency_match_scikit_learn(seed):
+    metrics = pytest.importorskip("sklearn.metrics")
+    from sklearn.metrics.cluster import contingency_matrix
+
+    rng = np.random.default_rng(10 + seed)
+    a, b = rng.integers(0, 5, 300), rng.integers(0, 7, 300)
+    assert 1 - ev.rand_index_error(a, b) == pytest.approx(metrics.rand_score(a, b))
+    assert np.array_equal(ev.contingency(a, b).toarray(), contingency_matrix(a, b))
 
 
 def test_identical_and_relabelled_segmentations_score_perfect():
@@ -83,16 +96,41 @@ def test_refinement_has_zero_gce_but_positive_rand_error():
 
 
 def test_cut_discrepancy_on_a_sphere_split_at_two_heights():
-    v, f = synthetic.uv_sphere(1.0, 40, 48)
+    # On a UV sphere two latitude cuts are rings of vertices; every vertex of one
+    # ring is the same meridian polyline away from the other ring.
+    n_rings, n_around = 40, 48
+    v, f = synthetic.uv_sphere(1.0, n_rings, n_around)
     z = v[f].mean(axis=1)[:, 2]
     me = ev.MeshEvaluator(v, f)
-    eq = (z > 0).astype(int)
-    shifted = (z > 0.3).astype(int)
+    # Ring r has z = v[1 + r * n_around, 2]; cutting at a ring's height leaves
+    # that ring as the cut.
+    rz = v[1:1 + n_rings * n_around:n_around, 2]
+    i = int(np.argmin(np.abs(rz)))
+    j = int(np.argmin(np.abs(rz - 0.3)))
+    eq, shifted = (z > rz[i]).astype(int), (z > rz[j]).astype(int)
+    ca, cb = me.cut(eq).vertices, me.cut(shifted).vertices
+    assert {(x - 1) // n_around for x in ca} == {i} and {(x - 1) // n_around for x in cb} == {j}
+    i, j = sorted((i, j))
+    meridian = np.array([np.sqrt(1 - rz ** 2), np.zeros(n_rings), rz]).T  # azimuth 0
+    path = np.linalg.norm(np.diff(meridian[i:j + 1], axis=0), axis=1).sum()
+    assert me.compare(eq, shifted)["CD"] == pytest.approx(path / me.radius, rel=1e-9)
     assert me.compare(eq, eq)["CD"] == 0
-    cd = me.compare(eq, shifted)["CD"]
-    # the cuts are about 0.3 apart along the surface, radius ~1
-    assert 0.2 < cd < 0.45
     assert np.isnan(me.compare(np.zeros(len(f), int), eq)["CD"])
+
+
+def test_cut_discrepancy_counts_cuts_the_other_segmentation_cannot_reach():
+    # Two spheres: A cuts the first one, B cuts the first one the same way and
+    # the second one too. B's second cut is unreachable from A's cuts: as the
+    # benchmark's code, it counts FLT_MAX (it used to be dropped, giving CD = 0).
+    v1, f1 = synthetic.uv_sphere(1.0, 12, 16)
+    v = np.vstack([v1, v1 + [5, 0, 0]])
+    f = np.vstack([f1, f1 + len(v1)])
+    z = v[f].mean(axis=1)[:, 2]
+    first = np.arange(len(f)) < len(f1)
+    a = np.where(first, (z > 0).astype(int), 2)
+    b = np.where(first, (z > 0).astype(int), 2 + (z > 0))
+    cd = ev.MeshEvaluator(v, f).compare(a, b)["CD"]
+    assert cd > 1e30
 
 
 def test_npri_sign_and_range():
@@ -106,12 +144,21 @@ def test_npri_sign_and_range():
     assert -1 <= ev.npri(bad, refs, p0) <= 1
 
 
-def test_human_consistency_leave_one_out():
-    v, f = synthetic.uv_sphere(1.0, 20, 24)
-    z = v[f].mean(axis=1)[:, 2]
-    refs = [(z > t).astype(int) for t in (-0.1, 0.0, 0.1)]
-    me = ev.MeshEvaluator(v, f)
-    h = me.human_consistency(refs, p0=0.5)
-    direct = np.mean([me.compare(refs[0], refs[1])["RI_error"], me.compare(refs[0], refs[2])["RI_error"]])
-    assert h["RI_error"] > 0 and set(h) == set(ev.METRICS)
-    assert me.evaluate(refs[0], refs[1:], 0.5)["RI_error"] == pytest.approx(direct)
+def test_npri_hand_computed():
+    a = np.array([0, 0, 1, 1])
+    refs = [np.array([0, 0, 1, 1]), np.array([0, 1, 1, 1])]
+    # RI(a, r0) = 1, RI(a, r1) = 3/6: PRI = 0.75; same-segment fractions 2/6 and
+    # 3/6: Pbar = 5/12; E = 0.4 * 5/12 + 0.6 * 7/12 = 6.2/12.
+    expected = (0.75 - 6.2 / 12) / (1 - 6.2 / 12)
+    assert ev.npri(a, refs, p0=0.4) == pytest.approx(expected)
+    assert ev.npri_from_terms(0.75, 5 / 12, 0.4) == pytest.approx(expected)
+
+
+def test_consistency_error_area_variant_by_hand():
+    # Faces 0, 1 | 2, 3 against 0 | 1, 2, 3 with areas 1, 3, 1, 1.
+    a, b, w = np.array([0, 0, 1, 1]), np.array([0, 1, 1, 1]), np.array([1.0, 3, 1, 1])
+    # E(a, b, f): f0: 1 - 1/4, f1: 1 - 3/4, f2: 0, f3: 0 -> sum 1.0
+    # E(b, a, f): f0: 0, f1: 1 - 3/5, f2: 1 - 1/5, f3: 1 - 1/5 -> sum 2.0
+    gce, lce = ev.consistency_error(a, b, w)
+    assert gce == pytest.approx(1.0 / 4)
+    assert lce == pytest.approx((0 + min(0.25, 0.4) + 0 + 0) / 4)

@@ -21,11 +21,14 @@ Conventions follow the benchmark's own evaluation code:
   between faces of different segments; the distance of each cut vertex of
   one segmentation to the nearest cut vertex of the other is measured along
   mesh edges (Dijkstra), averaged over the cut vertices of both, divided by
-  the mesh's average radius. When either segmentation has no cut (a single
-  segment) CD is undefined: NaN, and averages skip it (as the benchmark's
-  code returns no entry).
-- **GCE / LCE** (Martin et al.), face-count weighted, with the local
-  refinement error ``E(a, b, f) = |R(a, f) \\ R(b, f)| / |R(a, f)|``;
+  the mesh's average radius; a cut vertex that cannot reach the other cuts
+  (another component) counts FLT_MAX, as in the benchmark's code. When either
+  segmentation has no cut (a single segment) CD is undefined: NaN, and
+  averages skip it (as the benchmark's code returns no entry).
+- **GCE / LCE** (Martin et al.), every face counted once, with the local
+  refinement error ``E(a, b, f) = 1 - area(R(a, f) & R(b, f)) / area(R(a, f))``
+  (the variant the benchmark plots; ``GCE_faces``/``LCE_faces`` use face
+  counts instead of areas);
   ``GCE = min(sum_f E(a, b, f), sum_f E(b, a, f)) / N``,
   ``LCE = sum_f min(E(a, b, f), E(b, a, f)) / N``. As in the benchmark's
   code, both are 0 when either segmentation has one segment or one segment
@@ -66,7 +69,7 @@ __all__ = [
     "METRICS",
 ]
 
-METRICS = ("RI_error", "HD", "Rm", "Rf", "CD", "GCE", "LCE", "NPRI")
+METRICS = ("RI_error", "HD", "Rm", "Rf", "CD", "GCE", "LCE", "NPRI", "GCE_faces", "LCE_faces")
 
 
 def _relabel(labels):
@@ -133,12 +136,23 @@ def hamming_distance(a, b, areas):
     return float((rm + rf) / 2), float(rm), float(rf)
 
 
-def consistency_error(a, b):
-    """Global and Local Consistency Errors (face-count weighted).
+def consistency_error(a, b, areas=None):
+    """Global and Local Consistency Errors (Martin et al.), as the benchmark's code computes them.
+
+    Every face counts once (the frequencies are face counts); the refinement
+    error of a face is measured in face counts, or, with ``areas``, in areas:
+    ``E(a, b, f) = 1 - |R(a, f) & R(b, f)| / |R(a, f)|`` with ``|.|`` the area.
+    The benchmark reports both; the area variant is the one it plots.
+
+    Parameters
+    ----------
+    a, b : (n,) int arrays
+    areas : (n,) float array, optional
 
     Returns
     -------
-    GCE, LCE : floats in [0, 1].
+    GCE, LCE : floats in [0, 1]; both 0 when either segmentation has one
+    segment or one segment per face (as in the benchmark's code).
     """
     a = np.asarray(a).ravel()
     b = np.asarray(b).ravel()
@@ -147,11 +161,16 @@ def consistency_error(a, b):
     na, nb = t.shape
     if na in (1, n) or nb in (1, n):
         return 0.0, 0.0
-    size_a = np.asarray(contingency(a, b).sum(axis=1)).ravel()
-    size_b = np.asarray(contingency(a, b).sum(axis=0)).ravel()
     nij = t.data
-    e12 = 1 - nij / size_a[t.row]
-    e21 = 1 - nij / size_b[t.col]
+    if areas is None:
+        inter, size_a, size_b = nij, np.bincount(_relabel(a)), np.bincount(_relabel(b))
+    else:
+        w = contingency(a, b, areas).tocsr()
+        inter = np.asarray(w[t.row, t.col]).ravel()
+        size_a = np.asarray(w.sum(axis=1)).ravel()
+        size_b = np.asarray(w.sum(axis=0)).ravel()
+    e12 = 1 - inter / size_a[t.row]
+    e21 = 1 - inter / size_b[t.col]
     gce = min((nij * e12).sum(), (nij * e21).sum()) / n
     lce = (nij * np.minimum(e12, e21)).sum() / n
     return float(gce), float(lce)
@@ -198,8 +217,18 @@ def cut_distance_field(graph, cut):
     return dijkstra(graph, directed=False, indices=np.asarray(cut), min_only=True)
 
 
+#: The benchmark's distance for a vertex that cannot reach the other cuts (FLT_MAX).
+UNREACHABLE = float(np.finfo(np.float32).max)
+
+
 def cut_discrepancy(cut_a, field_a, cut_b, field_b, radius):
     """Cut Discrepancy from precomputed cuts and their distance fields.
+
+    As the benchmark's code: the mean, over the cut vertices of both
+    segmentations, of the distance to the other's nearest cut vertex, over
+    the average radius. A cut vertex that cannot reach the other's cuts (on
+    another component) counts the benchmark's FLT_MAX, so CD is then huge
+    (about 1e37), not 0.
 
     Parameters
     ----------
@@ -209,17 +238,15 @@ def cut_discrepancy(cut_a, field_a, cut_b, field_b, radius):
 
     Returns
     -------
-    float, NaN when either segmentation has no cut.
+    float, NaN when either segmentation has no cut or no distance is finite.
     """
     if len(cut_a) == 0 or len(cut_b) == 0:
         return float("nan")
-    da = field_b[cut_a]
-    db = field_a[cut_b]
-    finite = np.concatenate([da, db])
-    finite = finite[np.isfinite(finite)]
-    if finite.size == 0:
+    d = np.concatenate([field_b[cut_a], field_a[cut_b]])
+    if not np.isfinite(d).any():
         return float("nan")
-    return float(finite.sum() / (len(cut_a) + len(cut_b)) / radius)
+    d = np.where(np.isfinite(d), d, UNREACHABLE)
+    return float(d.sum() / d.size / radius)
 
 
 def npri(a, references, p0):
@@ -287,7 +314,8 @@ class MeshEvaluator:
 
         Returns
         -------
-        dict with RI_error, HD, Rm, Rf, CD, GCE, LCE.
+        dict with RI_error, HD, Rm, Rf, CD, GCE, LCE (area refinement errors, as the
+        benchmark plots them) and GCE_faces, LCE_faces (face-count errors).
         """
         a = np.asarray(a).ravel()
         b = np.asarray(b).ravel()
@@ -295,11 +323,12 @@ class MeshEvaluator:
         if a.size != n or b.size != n:
             raise ValueError(f"labelings have {a.size} and {b.size} entries for {n} faces")
         hd, rm, rf = hamming_distance(a, b, self.areas)
-        gce, lce = consistency_error(a, b)
+        gce, lce = consistency_error(a, b, self.areas)
+        gce_f, lce_f = consistency_error(a, b)
         ca, cb = self.cut(a), self.cut(b)
         return {"RI_error": rand_index_error(a, b), "HD": hd, "Rm": rm, "Rf": rf,
                 "CD": cut_discrepancy(ca.vertices, ca.field, cb.vertices, cb.field, self.radius),
-                "GCE": gce, "LCE": lce}
+                "GCE": gce, "LCE": lce, "GCE_faces": gce_f, "LCE_faces": lce_f}
 
     def evaluate(self, a, references, p0=None):
         """Metrics of ``a`` averaged over ``references`` (CD skipping NaN), plus NPRI.
@@ -330,12 +359,3 @@ class MeshEvaluator:
         else:
             out["NPRI"] = npri_from_terms(pri, pbar, p0)
         return out
-
-    def human_consistency(self, references, p0):
-        """Leave-one-out: each reference evaluated against the others, averaged."""
-        if len(references) < 2:
-            return {k: float("nan") for k in METRICS}
-        rows = [self.evaluate(r, references[:j] + references[j + 1:], p0)
-                for j, r in enumerate(references)]
-        return {k: float(np.nanmean([r[k] for r in rows])) if not all(
-            np.isnan(r[k]) for r in rows) else float("nan") for k in METRICS}
