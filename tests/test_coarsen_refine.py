@@ -43,6 +43,34 @@ def test_coarsening_preserves_cut_and_volume_exactly():
         assert connected_components(a[idx][:, idx])[0] == 1
 
 
+def _cut(a, lab):
+    coo = sp.coo_matrix(a)
+    return coo.data[lab[coo.row] != lab[coo.col]].sum() / 2
+
+
+def test_refine_counterexample_path_with_weights_1_5_1():
+    # a-b-c-d, weights 1, 5, 1, labels 0 0 1 1: cut 5. Moving b and c together
+    # (the old pass) swapped them and gave cut 7; one at a time gives cut 1.
+    w = sp.csr_matrix((np.array([1.0, 5.0, 1.0] * 2),
+                       (np.array([0, 1, 2, 1, 2, 3]), np.array([1, 2, 3, 0, 1, 2]))), shape=(4, 4))
+    lab = np.array([0, 0, 1, 1])
+    out = refine_boundaries(w, lab, rounds=1)
+    assert _cut(w, out) == 1.0 and len(set(out)) == 2
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_refine_never_increases_the_cut_on_random_graphs(seed):
+    rng = np.random.default_rng(seed)
+    v, f = synthetic.uv_sphere(1.0, 10, 12)
+    adj = dg.face_adjacency(f)
+    a = dg.similarity_matrix(adj, rng.uniform(0.01, 5.0, adj.pairs.shape[0]), len(f))
+    lab = rng.integers(0, 4, len(f))
+    before = _cut(a, lab)
+    for rounds in (1, 2, 5):
+        after = _cut(a, refine_boundaries(a, lab, rounds=rounds))
+        assert after <= before + 1e-12
+
+
 def test_refine_never_increases_cut_and_merge_makes_segments_connected():
     v, f, a = sphere_graph()
     z = v[f].mean(axis=1)[:, 2]

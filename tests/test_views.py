@@ -77,6 +77,7 @@ import numpy as np, polyscope as ps
 import meshlab_spectral as mls
 from meshlab_spectral.views.polyscope_view import LevelViewer
 from meshlab_spectral.meshlab.fileio import read_seg
+ps.set_use_prefs_file(False)
 ps.init("openGL_mock")
 ms = mls.load_meshset({str(chain_mesh)!r}); m = ms.current_mesh()
 seg = mls.segment_meshset(ms, 3)
@@ -90,7 +91,8 @@ ps.set_user_callback(viewer.callback)
 ps.frame_tick()        # the callback draws its slider and button
 print("ok", seg.n_levels)
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1].split()[0] == "ok"
 
@@ -108,7 +110,9 @@ def test_render_draws_every_face_with_polyscope(chain_mesh, tmp_path):
     seg = tmp_path / "seg.ply"
     assert subprocess.run([CLI, "segment", str(chain_mesh), str(seg), "-k", "3", "-q"]).returncode == 0
     png = tmp_path / "r.png"
-    r = subprocess.run([CLI, "render", str(seg), str(png), "-v"], capture_output=True, text=True)
+    r = subprocess.run([CLI, "render", str(seg), str(png), "-v"], capture_output=True, text=True,
+                       cwd=tmp_path)
     assert r.returncode == 0 and "drawn with polyscope" in r.stderr, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.endswith(".ini")) == []
     seen = [hue_matches(png, c) for c in palette(4)]
     assert min(seen[:3]) > 500 and seen[3] < 50, seen

@@ -2,9 +2,10 @@
 
 ``refine_boundaries`` moves a boundary face to the neighbouring segment it is
 most strongly attached to (sum of similarity weights to each segment) when
-that beats its own segment, a few rounds at a time. With concavity-aware
-weights this slides a cut onto the nearest concave edge loop and removes
-jagged steps; it only ever lowers the total cut weight. ``merge_fragments``
+that beats its own segment, a few rounds at a time, never two adjacent faces
+in one round. With concavity-aware weights this slides a cut onto the
+nearest concave edge loop and removes jagged steps; every move lowers the
+total cut weight. ``merge_fragments``
 then makes every segment connected and absorbs parts smaller than a
 fraction of the mesh into the neighbour they share most weight with.
 """
@@ -29,13 +30,20 @@ def label_affinity(adjacency, labels, n_labels):
 
 
 def refine_boundaries(adjacency, labels, rounds=3):
-    """Greedy boundary smoothing.
+    """Greedy boundary smoothing that never increases the cut weight.
+
+    Each pass finds the faces more strongly attached (summed similarity) to a
+    neighbouring segment than to their own, and moves an independent set of
+    them: a face waits when a neighbour with a larger gain (ties: the smaller
+    index) also wants to move. The gain of a face depends only on its
+    neighbours' labels, which do not change in that pass, so every move lowers
+    the cut by exactly its gain. A move that would empty a segment is not made.
 
     Parameters
     ----------
     adjacency : (n, n) sparse similarity matrix.
     labels : (n,) int array, 0..k-1.
-    rounds : int, passes over the boundary faces (all moves of a pass at once).
+    rounds : int, passes.
 
     Returns
     -------
@@ -46,9 +54,11 @@ def refine_boundaries(adjacency, labels, rounds=3):
     if k < 2:
         return lab
     a = sp.csr_matrix(adjacency)
+    n = lab.size
+    coo_a = a.tocoo()
     for _ in range(int(rounds)):
         aff = label_affinity(a, lab, k)
-        own = np.asarray(aff[np.arange(lab.size), lab]).ravel()
+        own = np.asarray(aff[np.arange(n), lab]).ravel()
         coo = aff.tocoo()
         other = coo.col != lab[coo.row]
         if not other.any():
@@ -58,15 +68,28 @@ def refine_boundaries(adjacency, labels, rounds=3):
         rows, cols, vals = rows[order], cols[order], vals[order]
         last = np.flatnonzero(np.append(rows[1:] != rows[:-1], True))
         cand_rows, cand_cols, cand_vals = rows[last], cols[last], vals[last]
-        move = cand_vals > own[cand_rows]
+        gain = cand_vals - own[cand_rows]
+        move = gain > 0
         if not move.any():
             break
+        cand_rows, cand_cols, gain = cand_rows[move], cand_cols[move], gain[move]
+        # Independent set: no two adjacent faces move in one pass.
+        priority = np.full(n, -np.inf)
+        priority[cand_rows] = gain
+        both = np.isfinite(priority[coo_a.row]) & np.isfinite(priority[coo_a.col])
+        r, c = coo_a.row[both], coo_a.col[both]
+        beaten = (priority[c] > priority[r]) | ((priority[c] == priority[r]) & (c < r))
+        waits = np.zeros(n, bool)
+        waits[r[beaten]] = True
+        go = ~waits[cand_rows]
+        cand_rows, cand_cols = cand_rows[go], cand_cols[go]
         # Move only faces whose segment keeps other faces: no segment vanishes.
         sizes = np.bincount(lab, minlength=k)
-        leaving = np.bincount(lab[cand_rows[move]], minlength=k)
+        leaving = np.bincount(lab[cand_rows], minlength=k)
         ok = sizes[lab[cand_rows]] > leaving[lab[cand_rows]]
-        move &= ok
-        lab[cand_rows[move]] = cand_cols[move]
+        if not ok.any():
+            break
+        lab[cand_rows[ok]] = cand_cols[ok]
     return lab
 
 

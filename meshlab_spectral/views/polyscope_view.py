@@ -48,6 +48,9 @@ def _init(backend):
         ps.set_verbosity(0)
         ps.set_use_prefs_file(False)
         ps.init(backend) if backend else ps.init()
+        import polyscope.imgui as psim
+
+        psim.GetIO().IniFilename = ""  # ImGui would write imgui.ini into the working directory
         _STATE["backend"] = backend
     return ps
 
