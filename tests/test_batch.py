@@ -51,69 +51,125 @@ def test_changed_input_or_parameters_are_redone(tmp_path, sample_path):
     assert np.loadtxt(out / "m0.seg", dtype=int).max() == 4
     os.remove(out / "m1.seg")  # a lost output is redone
     assert run_batch(str(src), str(out), {**PARAMS, "n_segments": 5}, jobs=1, fmt="seg").done == 1
+    # a changed input is redone, the unchanged one skipped
+    import pymeshlab
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(src / "m0.ply"))
+    ms.compute_coord_by_function(x="x*2")
+    ms.save_current_mesh(str(src / "m0.ply"))
+    s = run_batch(str(src), str(out), {**PARAMS, "n_segments": 5}, jobs=1, fmt="seg")
+    assert (s.done, s.skipped) == (1, 1)
+
+
+_BLOCKER = """
+import os, time
+def _block():
+    from meshlab_spectral.meshlab import io
+    real = io.load_mesh_file
+    def load(path):
+        if os.path.basename(str(path)).startswith("zz_block"):
+            with open(os.environ["MLS_TEST_BLOCKED"], "w") as fh:
+                fh.write(str(os.getpid()))
+            while True:  # until killed
+                time.sleep(0.5)
+        return real(path)
+    io.load_mesh_file = load
+_block()
+"""
 
 
 def test_resume_after_the_batch_is_killed(tmp_path, sample_path):
-    src = make_inputs(tmp_path / "in", sample_path, 6)
+    # Deterministic: the last input blocks forever once a worker starts it, so
+    # the kill comes exactly when the first four meshes are done.
+    src = make_inputs(tmp_path / "in", sample_path, 4)
+    shutil.copy(sample_path, src / "zz_block.ply")
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_BLOCKER)
+    blocked = tmp_path / "blocked"
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "meshlab_spectral.cli", "batch", str(src), str(out), "-k", "4",
+    env = {**os.environ, "PYTHONPATH": f"{hook}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+           "MLS_TEST_BLOCKED": str(blocked)}
+    cmd = [sys.executable, "-m", "meshlab_spectral", "batch", str(src), str(out), "-k", "4",
            "-j", "1", "-q"]
-    proc = subprocess.Popen(cmd, start_new_session=True)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        man = load_manifest(str(out))
-        if sum(e.get("status") == "done" for e in man.values()) >= 2:
-            break
-        time.sleep(0.05)
+    proc = subprocess.Popen(cmd, start_new_session=True, env=env, cwd=tmp_path)
+    deadline = time.time() + 300
+    while not blocked.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert blocked.exists(), "the blocking mesh was never reached"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     man = load_manifest(str(out))
-    done_before = {k for k, e in man.items() if e["status"] == "done"}
-    assert 2 <= len(done_before) < 6
-    # every final-name output is complete: it is either absent or a readable mesh
+    assert sorted(k for k, e in man.items() if e["status"] == "done") == [f"m{i}.ply" for i in range(4)]
+    # every final-name output is complete: a readable mesh with all its faces
     import pymeshlab
     for f in out.glob("*.ply"):
         ms = pymeshlab.MeshSet()
         ms.load_new_mesh(str(f))
         assert ms.current_mesh().face_number() == 9408
+    os.remove(src / "zz_block.ply")
     s = run_batch(str(src), str(out), PARAMS, jobs=2)
-    assert s.failed == 0 and s.skipped == len(done_before) and s.done == 6 - len(done_before)
-    assert all(e["status"] == "done" for e in load_manifest(str(out)).values())
-    assert not list(out.glob(".tmp-*"))
+    assert (s.failed, s.skipped, s.done) == (0, 4, 0)
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]
 
 
-def _slow_then_segment(path, outputs, params):
-    time.sleep(1.0)
+def _block_first_attempt(path, outputs, params):
+    """m0's first attempt blocks until its worker is killed; every call records its pid."""
+    marker = os.path.join(os.path.dirname(outputs[0]), "..", "m0-first-attempt")
+    if os.path.basename(path) == "m0.ply" and not os.path.exists(marker):
+        with open(marker, "w") as fh:
+            fh.write(str(os.getpid()))
+        while True:
+            time.sleep(0.5)
     from meshlab_spectral.runs.batch import segment_file
-    return segment_file(path, outputs, params)
+    return {**segment_file(path, outputs, params), "pid": os.getpid()}
 
 
-def test_dask_local_cluster_with_a_killed_worker(tmp_path, sample_path, monkeypatch):
+def test_dask_redoes_the_meshes_of_a_killed_worker(tmp_path, sample_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
-    from meshlab_spectral import batch
+    import threading
 
-    src = make_inputs(tmp_path / "in", sample_path, 6)
+    from meshlab_spectral.runs import batch
+
+    src = make_inputs(tmp_path / "in", sample_path, 4)
     out = tmp_path / "out"
-    monkeypatch.setattr(batch, "segment_file", _slow_then_segment)
+    monkeypatch.setattr(batch, "segment_file", _block_first_attempt)
+    marker = tmp_path / "m0-first-attempt"
+    killed = []
+
+    def killer():
+        deadline = time.time() + 300
+        while not marker.exists() and time.time() < deadline:
+            time.sleep(0.1)
+        pid = int(marker.read_text())
+        os.kill(pid, signal.SIGKILL)
+        killed.append(pid)
+
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
-        pids = list(client.run(os.getpid).values())
-        killed = []
-
-        def progress(done, total):
-            if done == 1 and not killed:
-                os.kill(pids[0], signal.SIGKILL)
-                killed.append(pids[0])
-
-        s = run_batch(str(src), str(out), PARAMS, fmt="seg", dask_client=client, progress=progress)
-    assert killed
-    assert s.failed == 0 and s.done == 6
+        t = threading.Thread(target=killer)
+        t.start()
+        s = run_batch(str(src), str(out), PARAMS, fmt="seg", dask_client=client)
+        t.join()
+    assert killed and s.failed == 0 and s.done == 4
     man = load_manifest(str(out))
-    assert sorted(man) == [f"m{i}.ply" for i in range(6)]
     assert all(e["status"] == "done" for e in man.values())
-    for i in range(6):
+    # m0 was lost with the killed worker and redone by another one
+    assert man["m0.ply"]["pid"] != killed[0]
+    for i in range(4):
         assert np.loadtxt(out / f"m{i}.seg", dtype=int).max() == 3
+
+
+def test_batch_cli_with_dask(tmp_path, sample_path):
+    distributed = pytest.importorskip("distributed")
+    src = make_inputs(tmp_path / "in", sample_path, 2)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        code = main(["batch", str(src), str(tmp_path / "out"), "-k", "3", "--format", "seg",
+                     "--dask", cluster.scheduler_address, "-q"])
+    assert code == 0
+    assert np.loadtxt(tmp_path / "out" / "m1.seg", dtype=int).max() == 2
 
 
 def test_dask_relative_out_after_a_bad_mesh_lands_in_the_callers_folder(tmp_path, sample_path,

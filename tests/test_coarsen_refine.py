@@ -98,7 +98,10 @@ def test_large_mesh_path_agrees_with_direct_path(chain):
     direct = mls.segment(v, f, k1, k2, n_segments=5, preset="default", coarsen=0)
     coarse = mls.segment(v, f, k1, k2, n_segments=5, preset="default", coarsen=1500,
                          coarsen_above=0)
-    assert coarse.timings["coarsen"] > 0
+    # The recursion really ran on aggregates: at most the target, mapped back to faces.
+    assert direct.hierarchy.face_map is None
+    n_nodes = coarse.hierarchy.nodes[0].faces.size
+    assert n_nodes <= 1500 and coarse.hierarchy.face_map.shape == (len(f),)
     assert rand_index_error(direct.labels, coarse.labels) < 0.01
     assert (np.sort(np.bincount(coarse.labels)) > 2000).sum() == 3
     # the hierarchy of the coarse path still reads off coarser levels

@@ -307,3 +307,27 @@ def test_outputs_get_normal_permissions(tmp_path):
     os.umask(umask)
     assert (out.stat().st_mode & 0o777) == (0o666 & ~umask)
     assert out.read_text().split() == ["0", "1", "1"]
+
+
+def test_interrupt_exits_130_and_leaves_no_output(sample_path, tmp_path, monkeypatch, capsys):
+    from meshlab_spectral.meshlab import filter as mfilter
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mfilter, "apply", interrupted)
+    assert main(["segment", sample_path, str(tmp_path / "o.ply"), "-q"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_batch_memory_limit_fails_the_mesh_not_the_batch(sample_path, tmp_path):
+    import shutil as sh
+    (tmp_path / "in").mkdir()
+    sh.copy(sample_path, tmp_path / "in" / "m.ply")
+    # 300 MiB of address space is not enough to import numpy, scipy and pymeshlab.
+    code = main(["batch", str(tmp_path / "in"), str(tmp_path / "out"), "-k", "3", "-j", "1",
+                 "--memory-limit", "300", "-q"])
+    assert code == 1
+    text = (tmp_path / "out" / "failures.txt").read_text()
+    assert "m.ply" in text and ("out of memory (limit 300" in text or "died" in text), text

@@ -1,6 +1,7 @@
 import numpy as np
 import pymeshlab
 import pytest
+import scipy.sparse as sp
 
 import meshlab_spectral as ms_
 from meshlab_spectral import MeshError, ParameterError
@@ -152,13 +153,104 @@ def test_nonmanifold_edges_are_segmented_and_refused_only_in_strict_mode():
     assert seg.labels[0] != seg.labels[-1]
 
 
-def test_requested_count_is_reached_even_when_min_fraction_forbids_every_cut(chain):
-    # Sides must hold 20 % of the faces: after the three balls no cut qualifies,
-    # and the recursion falls back to the cheapest rejected cuts instead of failing.
-    v, f, _ = chain
-    k1, k2 = principal_curvatures(v, f)
-    seg = ms_.segment(v, f, k1, k2, n_segments=4, preset="paper", min_fraction=0.2)
-    assert seg.n_segments == 4
+def _groups(sub_a, sub_b, weak_inside_a):
+    """Group A = two sub-cliques of ``sub_a`` nodes joined by an edge of
+    ``weak_inside_a``; group B = one clique of ``sub_b`` nodes; a weak bridge."""
+    n_a = 2 * sub_a
+    n = n_a + sub_b
+    w = np.zeros((n, n))
+    w[:sub_a, :sub_a] = 1.0
+    w[sub_a:n_a, sub_a:n_a] = 1.0
+    w[n_a:, n_a:] = 1.0
+    np.fill_diagonal(w, 0)
+    w[sub_a - 1, sub_a] = w[sub_a, sub_a - 1] = weak_inside_a
+    w[n_a - 1, n_a] = w[n_a, n_a - 1] = 0.001
+    return sp.csr_matrix(w), n_a
+
+
+def test_requested_count_is_reached_through_the_fallback_cut():
+    from meshlab_spectral.core.recursive import recursive_bisection
+
+    # Coarse nodes of unequal size (node_faces): each group is 5 nodes, one of
+    # 10 faces and four of 1. Parts need 6 faces: after the bridge, every sweep
+    # cut of a group leaves fewer than 6 faces on a side, so it is rejected; with
+    # 3 segments asked, the cheapest rejected cut is taken instead of stopping
+    # short.
+    w = np.zeros((10, 10))
+    w[:5, :5] = 1.0
+    w[5:, 5:] = 1.0
+    np.fill_diagonal(w, 0)
+    w[4, :4] = w[:4, 4] = 0.02
+    w[4, 5] = w[5, 4] = 0.001
+    faces = np.array([10, 1, 1, 1, 1, 10, 1, 1, 1, 1])
+    h = recursive_bisection(sp.csr_matrix(w), 3, min_faces=6, node_faces=faces,
+                            split_order="cheeger")
+    from meshlab_spectral.core.recursive import best_cut
+
+    assert sorted(h.splits[0].sizes) == [14, 14]
+    second = h.splits[1]
+    assert min(second.sizes) < 6  # a cut the minimum part size had rejected
+    # ... and it is the cheaper of the two groups' unconstrained best cuts.
+    a = sp.csr_matrix(w)
+    best = []
+    for idx in (np.arange(5), np.arange(5, 10)):
+        mask, ratio, *_ = best_cut(a[idx][:, idx])
+        best.append((ratio, set(idx[mask].tolist()), set(idx[~mask].tolist())))
+    ratio, side1, side2 = min(best, key=lambda t: t[0])
+    made = {frozenset(h.nodes[c].faces.tolist()) for c in second.children}
+    assert made == {frozenset(side1), frozenset(side2)}
+    assert second.ratio == pytest.approx(ratio)
+    # Without a count, a rejected cut is never made.
+    assert recursive_bisection(sp.csr_matrix(w), None, min_faces=6, node_faces=faces,
+                               max_score=np.inf).max_segments == 2
+
+
+def test_paper_order_splits_the_part_with_most_faces_cheeger_order_the_cheapest():
+    from meshlab_spectral.core.recursive import recursive_bisection
+    from meshlab_spectral.core.presets import PRESETS
+
+    # After the bridge: group A (10 nodes: two 5-cliques on a weak edge, cheap
+    # to cut) and group B (a uniform 14-clique). "faces" (the paper's order)
+    # splits B, the bigger one; "cheeger" splits A, the cheaper one.
+    a, n_a = _groups(5, 14, 0.05)
+    by_faces = recursive_bisection(a, 3, split_order="faces")
+    by_ratio = recursive_bisection(a, 3, split_order="cheeger")
+    node_b = [c for c in by_faces.splits[0].children if by_faces.nodes[c].faces.size == 14][0]
+    assert by_faces.splits[1].node == node_b
+    node_a = [c for c in by_ratio.splits[0].children if by_ratio.nodes[c].faces.size == n_a][0]
+    assert by_ratio.splits[1].node == node_a and sorted(by_ratio.splits[1].sizes) == [5, 5]
+    assert PRESETS["paper"]["split_order"] == "faces"
+
+
+def test_paper_preset_feeds_the_published_weights_to_the_graph(monkeypatch):
+    # End to end: curvatures chosen so that some faces are in the hyperbolic band
+    # (0.25, 0.5] and others not; the paper's graph has exactly 0.1 for pairs with
+    # both faces in the band and 1 elsewhere.
+    from meshlab_spectral.core import dual_graph, shape_index
+
+    v, f = synthetic.uv_sphere(1.0, 8, 10)
+    z = v[:, 2]
+    # k1 >= k2 with k1 = 0.3, k2 = -1 (SI 0.42, in the band) on the upper half,
+    # convex (SI 1) below.
+    k1 = np.where(z > 0, 0.3, 1.0)
+    k2 = np.where(z > 0, -1.0, 1.0)
+    seen = {}
+    real = dual_graph.similarity_matrix
+
+    def spy(links, weights, n):
+        if "w" not in seen:  # the first matrix is the similarity graph (then plain lengths)
+            seen["links"], seen["w"] = links, np.asarray(weights)
+        return real(links, weights, n)
+
+    monkeypatch.setattr(dual_graph, "similarity_matrix", spy)
+    seg = ms_.segment(v, f, k1, k2, n_segments=2, preset="paper")
+    fk1, fk2 = shape_index.face_principal_curvatures(f, k1, k2)
+    si = shape_index.shape_index(fk1, fk2)
+    band = (si > 0.25) & (si <= 0.5) & ~seg.flat
+    p, q = seen["links"].pairs[:, 0], seen["links"].pairs[:, 1]
+    expected = np.where(band[p] & band[q], 0.1, 1.0)
+    assert band.any() and (~band).any()
+    assert np.array_equal(seen["w"], expected)
 
 
 def _ellipsoid():
@@ -268,3 +360,32 @@ def test_splits_at_score_keeps_a_split_only_below_its_kept_parent():
     assert h.splits_at_score(0.9) == []          # the root split is above: nothing below counts
     assert h.splits_at_score(1.0) == [0, 1]      # 5 -> 7, 8 scores 0.1 but its parent split is not kept
     assert h.splits_at_score(2.0) == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("options", [
+    {"band_rule": "none"}, {"volume": "area", "forced_score": 3.5}, {"split_order": "area"},
+    {"split_order": "faces"}, {"multi_sweep": False}, {"forced_balance": None},
+    {"edge_length": False}, {"refine_rounds": 0}, {"coarsen": 0}, {"link_components": False},
+])
+def test_every_option_of_the_ablation_gives_the_requested_count(sample_path, options):
+    seg = segment_meshset(sample_path, 7, **options)
+    assert seg.n_segments == 7 and seg.labels.shape == (9408,)
+    assert seg.params == {**seg.params, **options}
+
+
+def test_presets_cannot_be_changed_by_accident():
+    from meshlab_spectral.core.presets import PRESETS
+
+    with pytest.raises(TypeError):
+        PRESETS["paper"]["band_weight"] = 0.5
+    with pytest.raises(TypeError):
+        PRESETS["mine"] = {}
+
+
+def test_segmentations_compare_without_raising(chain):
+    v, f, _ = chain
+    k1, k2 = principal_curvatures(v, f)
+    a = ms_.segment(v, f, k1, k2, n_segments=3)
+    b = ms_.segment(v, f, k1, k2, n_segments=3)
+    assert (a == a) and not (a == b)  # identity: arrays do not make == ambiguous
+    assert np.array_equal(a.labels, b.labels)

@@ -23,13 +23,21 @@ def test_shape_index_on_analytic_values(k1, k2, expected):
     assert shp.shape_index([k1], [k2])[0] == pytest.approx(expected, abs=1e-12)
 
 
-def test_shape_index_matches_pymeshlab_definition():
-    rng = np.random.default_rng(1)
-    k = np.sort(rng.normal(size=(100, 2)), axis=1)[:, ::-1]
-    si = shp.shape_index(k[:, 0], k[:, 1])
-    pm_si = 2 / np.pi * np.arctan2(k[:, 0] + k[:, 1], k[:, 0] - k[:, 1])
-    assert np.allclose(si, (1 + pm_si) / 2)
-    assert si.min() >= 0 and si.max() <= 1
+def test_shape_index_matches_pymeshlab_own_shape_index_output():
+    # Oracle: pymeshlab's "Shape Index" colour output s (in [-1, 1]) for the same
+    # curvatures; the paper's scale is (1 + s) / 2 (module doc).
+    import pymeshlab
+
+    v, f, _ = synthetic.torus(3.0, 1.0, 48, 24)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, f.astype(np.int32)))
+    got = {}
+    for which in ("Min Curvature", "Max Curvature", "Shape Index"):
+        ms.compute_curvature_principal_directions_per_vertex(
+            method="Taubin approximation", curvcolormethod=which, autoclean=False)
+        got[which] = ms.current_mesh().vertex_scalar_array().copy()
+    k1, k2 = shp.sort_principal_curvatures(got["Min Curvature"], got["Max Curvature"])
+    assert np.allclose(shp.shape_index(k1, k2), (1 + got["Shape Index"]) / 2, atol=1e-6)
 
 
 def test_hyperbolic_band_is_concave_saddle():

@@ -95,3 +95,30 @@ def test_isolated_node_is_rejected():
     a = sp.csr_matrix(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]], float))
     with pytest.raises(ValueError, match="isolated"):
         spectral_embedding(a, 2)
+
+
+def test_arpack_non_convergence_solves_again_and_warns(monkeypatch):
+    import scipy.sparse.linalg as spla
+
+    from meshlab_spectral.core import spectral
+
+    a = mesh_graph(24, 30)  # 1440 nodes: the eigsh path
+    ref_vals, ref_u = spectral_embedding(a, 3, solver="dense")
+
+    def no_convergence(*args, **kwargs):
+        raise spla.ArpackNoConvergence("no", np.zeros(1), np.zeros((a.shape[0], 1)))
+
+    monkeypatch.setattr(spectral.spla, "eigsh", no_convergence)
+    with pytest.warns(RuntimeWarning, match="ARPACK did not converge.*LAPACK"):
+        vals, u = spectral_embedding(a, 3, solver="eigsh")
+    assert np.allclose(vals, ref_vals) and np.allclose(np.abs(u), np.abs(ref_u), atol=1e-8)
+
+
+def test_lobpcg_without_pyamg_uses_a_diagonal_preconditioner(monkeypatch):
+    from meshlab_spectral.core import spectral
+
+    a = mesh_graph(24, 30)
+    monkeypatch.setattr(spectral, "_have_pyamg", lambda: False)
+    vals, _ = spectral_embedding(a, 3, solver="lobpcg")
+    ref, _ = spectral_embedding(a, 3, solver="dense")
+    assert np.allclose(vals, ref, atol=1e-5)

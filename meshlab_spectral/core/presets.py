@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from types import MappingProxyType
 
 from ..errors import ParameterError
 
@@ -53,7 +54,7 @@ OPTION_DOCS = {
     "explore": "automatic mode: also record the cuts scoring up to this x max_score, for finer levels (1 = none)",
 }
 
-PRESETS = {
+_PRESETS = {
     "paper": dict(
         curvature_smoothing=0,
         flat_threshold=0.05,
@@ -108,8 +109,8 @@ PRESETS = {
 #:   being halved;
 #: - refine_rounds / min_fragment_fraction: boundary clean-up;
 #: - coarsening to ~3000 aggregates above 5000 faces (fast, and the large-mesh path).
-PRESETS["default"] = dict(
-    PRESETS["paper"],
+_PRESETS["default"] = dict(
+    _PRESETS["paper"],
     concavity=20.0,
     edge_length=True,
     split_order="cheeger",
@@ -144,7 +145,11 @@ PRESETS["default"] = dict(
 #: CAD-like parts (planes and smooth patches meeting at sharp edges, e.g. the
 #: fandisk): the default plus sharp creases as boundaries. Not the default: on
 #: coarse organic meshes (the cow) isolated edges pass the sharpness test too.
-PRESETS["cad"] = dict(PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01)
+_PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01)
+
+#: Read-only: a preset's values never change at run time (``paper`` never
+#: changes at all); pass options to override them.
+PRESETS = MappingProxyType({name: MappingProxyType(values) for name, values in _PRESETS.items()})
 
 DEFAULT_PRESET = "default"
 

@@ -53,7 +53,7 @@ __all__ = ["HierarchyNode", "Split", "Hierarchy", "Candidate", "CutRule", "Front
            "recursive_bisection", "best_cut"]
 
 
-@dataclass
+@dataclass(eq=False)
 class HierarchyNode:
     """A set of faces in the binary hierarchy.
 
@@ -109,7 +109,7 @@ class Split:
     crease: float = float("nan")
 
 
-@dataclass
+@dataclass(eq=False)
 class Hierarchy:
     """The binary split hierarchy of a segmentation.
 

@@ -26,7 +26,7 @@ from .repair import prepare_mesh
 __all__ = ["Segmentation", "segment", "segment_prepared", "smooth_face_values"]
 
 
-@dataclass
+@dataclass(eq=False)
 class Segmentation:
     """Result of :func:`segment`.
 

@@ -167,7 +167,7 @@ def segment_file(path, outputs, params):
     """
     try:
         return _segment_file(path, outputs, params)
-    except (MeshError, ParameterError):
+    except (MeshError, ParameterError, MemoryError):
         raise
     except Exception as exc:
         raise RuntimeError(f"{type(exc).__name__}: {exc}") from None
