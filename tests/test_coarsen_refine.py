@@ -106,3 +106,38 @@ def test_large_mesh_path_agrees_with_direct_path(chain):
     assert (np.sort(np.bincount(coarse.labels)) > 2000).sum() == 3
     # the hierarchy of the coarse path still reads off coarser levels
     assert coarse.labels_at(2).max() == 1
+
+
+def path_graph(weights):
+    n = len(weights) + 1
+    i = np.arange(n - 1)
+    a = sp.coo_matrix((weights, (i, i + 1)), shape=(n, n))
+    return sp.csr_matrix(a + a.T)
+
+
+def test_merge_fragments_resolves_a_chain_longer_than_any_pass_cap():
+    # A large part (node 0) and a chain of 60 one-node parts, each too small to
+    # keep, with weights rising along the chain: every piece's strongest
+    # neighbour is another small piece, so one merge happens per pass and 60
+    # passes are needed (the old code stopped after 50 with several labels).
+    m = 60
+    a = path_graph(np.arange(1.0, m + 1.0))
+    area = np.r_[1000.0, np.ones(m)]
+    labels = np.arange(m + 1)
+    merged = merge_fragments(a, labels, area, min_fraction=100.0 / area.sum())
+    assert np.all(merged == 0)
+
+
+def test_largest_piece_rule_leaves_both_sides_connected():
+    from meshlab_spectral.core.recursive import _largest_piece_rule
+    rng = np.random.default_rng(5)
+    v, f = synthetic.uv_sphere(1.0, 12, 16)
+    a = dg.similarity_matrix(dg.face_adjacency(f), np.ones(dg.face_adjacency(f).pairs.shape[0]), len(f))
+    area = rng.uniform(0.5, 1.5, len(f))
+    for trial in range(20):
+        mask = rng.random(len(f)) < 0.5
+        out = _largest_piece_rule(a, mask, area)
+        for side in (True, False):
+            idx = np.flatnonzero(out == side)
+            assert idx.size > 0
+            assert connected_components(a[idx][:, idx], directed=False)[0] == 1

@@ -42,7 +42,7 @@ def test_no_import_arrow_runs_from_the_core_to_another_room():
                 if node.level == 1:
                     continue  # a sibling core module
                 if node.level == 2:
-                    assert node.module == "errors", f"{name}: from ..{node.module}"
+                    assert node.module in ("errors", "_types"), f"{name}: from ..{node.module}"
                     continue
                 top = (node.module or "").split(".")[0]
             elif isinstance(node, ast.Import):
@@ -85,3 +85,41 @@ def test_every_folder_says_what_lives_there():
     for room in ("core", "meshlab", "runs", "views", "evaluation"):
         doc = ast.get_docstring(ast.parse(open(os.path.join(PKG, room, "__init__.py")).read()))
         assert doc and "import" in doc, room
+
+
+def test_public_api_is_annotated_and_the_annotations_resolve():
+    # Every parameter and return of the public calls carries a type hint, and
+    # each hint names something real (they are strings until resolved here).
+    import inspect
+    import typing
+
+    import pymeshlab
+
+    from meshlab_spectral import _types
+    from meshlab_spectral.core import repair, segmentation
+    from meshlab_spectral.evaluation import metrics
+    from meshlab_spectral.meshlab import filter as mfilter
+    from meshlab_spectral.meshlab import mlx
+
+    calls = [meshlab_spectral.segment, meshlab_spectral.apply, meshlab_spectral.segment_meshset,
+             meshlab_spectral.principal_curvatures, segmentation.segment_prepared,
+             repair.prepare_mesh, mlx.load_script, mlx.run_script, mlx.parse_script,
+             mlx.segment_filter_xml, mlx.compose, metrics.rand_index_error,
+             metrics.consistency_error, metrics.npri, meshlab_spectral.Segmentation.labels_at,
+             meshlab_spectral.Segmentation.tree, mfilter.palette]
+    for f in calls:
+        mod = inspect.getmodule(f)
+        ns = {**vars(_types), **vars(mod), "pymeshlab": pymeshlab}
+        hints = typing.get_type_hints(f, globalns=ns)
+        params = [p for p in inspect.signature(f).parameters.values()
+                  if p.name != "self" and p.kind is not p.VAR_KEYWORD]
+        missing = [p.name for p in params if p.name not in hints]
+        assert not missing and "return" in hints, (f.__qualname__, missing)
+
+
+def test_the_package_says_it_is_typed():
+    import importlib.resources
+
+    assert importlib.resources.files("meshlab_spectral").joinpath("py.typed").is_file()
+    toml = open(os.path.join(PKG, "..", "pyproject.toml")).read()
+    assert '"py.typed"' in toml

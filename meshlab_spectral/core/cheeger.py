@@ -16,9 +16,13 @@ difference array and a cumulative sum: O(m + n log n) in all.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats, SparseMatrix
 
 __all__ = ["SweepCut", "cheeger_sweep", "cheeger_ratio", "cut_weight", "node_volume"]
 
@@ -43,7 +47,7 @@ class SweepCut:
     threshold: float
 
 
-def node_volume(adjacency, volume=None):
+def node_volume(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> Floats:
     """Per-node volume: the weighted degree, or the given array, shape (n,)."""
     if volume is None:
         return np.asarray(sp.csr_matrix(adjacency).sum(axis=1), np.float64).ravel()
@@ -53,7 +57,7 @@ def node_volume(adjacency, volume=None):
     return vol
 
 
-def cut_weight(adjacency, mask):
+def cut_weight(adjacency: SparseMatrix, mask: ArrayLike) -> float:
     """Total weight of the edges between ``mask`` and its complement."""
     a = sp.coo_matrix(adjacency)
     mask = np.asarray(mask, bool)
@@ -61,7 +65,8 @@ def cut_weight(adjacency, mask):
     return float(a.data[mask[a.row] & ~mask[a.col]].sum())
 
 
-def cheeger_ratio(adjacency, mask, volume=None, balance=1.0):
+def cheeger_ratio(adjacency: SparseMatrix, mask: ArrayLike, volume: ArrayLike | None = None,
+                  balance: float = 1.0) -> float:
     """Normalized Cheeger ratio of one node set.
 
     Parameters
@@ -84,7 +89,8 @@ def cheeger_ratio(adjacency, mask, volume=None, balance=1.0):
     return float(cut / small) if small > 0 else float("inf")
 
 
-def cheeger_sweep(adjacency, y, volume=None, min_side=1, balance=1.0):
+def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | None = None,
+                  min_side: int = 1, balance: float = 1.0) -> SweepCut:
     """Minimise the normalized Cheeger ratio over the threshold sets of ``y``.
 
     Parameters

@@ -23,9 +23,13 @@ shared-edge-length factor, so the cut cost approaches a boundary length.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats, NDArray
 
 __all__ = [
     "FaceAdjacency",
@@ -69,12 +73,12 @@ class FaceAdjacency:
     edges: np.ndarray
     n_boundary_edges: int
     nonmanifold_edges: np.ndarray
-    boundary_edges: np.ndarray = None
-    boundary_faces: np.ndarray = None
-    nonmanifold_faces: list = None
+    boundary_edges: np.ndarray | None = None
+    boundary_faces: np.ndarray | None = None
+    nonmanifold_faces: list | None = None
 
 
-def face_adjacency(faces):
+def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     """Face pairs across manifold edges, found with a sort-based edge table.
 
     Parameters
@@ -117,7 +121,7 @@ def face_adjacency(faces):
     )
 
 
-def face_normals(vertices, faces):
+def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Unit face normals (right-hand rule), shape (n_faces, 3)."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
@@ -282,7 +286,7 @@ def _cross_component_nearest(centers, comp, n_comp, exact_limit=50_000_000):
     return dist, idx
 
 
-def in_band(si, band=HYPERBOLIC_BAND):
+def in_band(si: ArrayLike, band: tuple[float, float] = HYPERBOLIC_BAND) -> NDArray[np.bool_]:
     """``band[0] < si <= band[1]``; NaN (flat faces) is never in the band."""
     si = np.asarray(si, np.float64)
     with np.errstate(invalid="ignore"):
@@ -409,7 +413,7 @@ def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None):
     return edge & (theta >= min_angle) & (theta >= ratio * other)
 
 
-def similarity_matrix(adjacency, weights, n_faces):
+def similarity_matrix(adjacency: FaceAdjacency, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
     """Symmetric sparse similarity matrix A with zero diagonal.
 
     Parameters

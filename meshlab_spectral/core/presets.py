@@ -214,8 +214,6 @@ _CHECKS = {
     # Negative strengths weight edges up instead of down (measured in the tuning log).
     "concavity": _number(),
     "convexity": _number(),
-    "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces, is a sharp CAD crease (0 = off)",
-    "sharp_weight": "factor on the similarity of a sharp CAD crease",
     "sharp_angle": _number(0, 180),
     "sharp_weight": _number(0, 1, lo_open=True),
     "edge_length": _flag,

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -48,6 +49,9 @@ from scipy.sparse.csgraph import connected_components
 from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, node_volume
 from ..errors import ParameterError
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Labels, Progress, SparseMatrix
 
 __all__ = ["HierarchyNode", "Split", "Hierarchy", "Candidate", "CutRule", "Frontier",
            "recursive_bisection", "best_cut"]
@@ -134,11 +138,11 @@ class Hierarchy:
     n_chosen: int | None = None
 
     @property
-    def max_segments(self):
+    def max_segments(self) -> int:
         """Number of segments after every recorded split."""
         return len(self.splits) + 1
 
-    def labels(self, n_segments=None):
+    def labels(self, n_segments: int | None = None) -> Labels:
         """Node labels after the first ``n_segments - 1`` splits.
 
         Parameters
@@ -158,7 +162,7 @@ class Hierarchy:
                 f"n_segments={n_segments} not in the hierarchy (1..{self.max_segments})")
         return self._labels_of(range(n_segments - 1))
 
-    def splits_at_score(self, max_score):
+    def splits_at_score(self, max_score: float) -> list[int]:
         """Indices of the splits a threshold on the stopping score keeps.
 
         A split is kept when its score is at most ``max_score`` (components
@@ -172,11 +176,11 @@ class Hierarchy:
                 alive.update(s.children)
         return kept
 
-    def labels_at_score(self, max_score):
+    def labels_at_score(self, max_score: float) -> Labels:
         """Node labels with the splits kept by :meth:`splits_at_score`."""
         return self._labels_of(self.splits_at_score(max_score))
 
-    def leaf_ids(self, n_segments=None):
+    def leaf_ids(self, n_segments: int | None = None) -> Labels:
         """The hierarchy node (leaf at that level) holding each graph node, shape (n,)."""
         if n_segments is None:
             n_segments = self.n_chosen or self.max_segments
@@ -197,7 +201,7 @@ class Hierarchy:
         return canonical_labels(self._leaves_of(split_indices))
 
 
-def canonical_labels(labels):
+def canonical_labels(labels: ArrayLike) -> Labels:
     """Renumber labels 0..k-1 in order of each label's first face."""
     labels = np.asarray(labels)
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
@@ -375,26 +379,36 @@ class Frontier:
         self._subgraphs.pop(leaf, None)
 
 
-def _largest_piece_rule(adj, mask, area, max_rounds=4):
-    """Move every piece of a side but its largest to the other side."""
+def _largest_piece_rule(adj, mask, area):
+    """Move every piece of a side but its largest to the other side.
+
+    On a connected graph this ends with both sides connected: a moved piece
+    touches the other side (the graph is connected), so it joins one of that
+    side's pieces and the total number of pieces drops at every change. On a
+    disconnected graph (not given by the recursion) it stops when a change
+    no longer lowers that number.
+    """
     mask = mask.copy()
-    for _ in range(max_rounds):
-        changed = False
+    best = np.inf
+    while True:
+        pieces = []
         for side in (True, False):
             idx = np.flatnonzero(mask == side)
             if idx.size == 0:
                 return mask
             n_comp, comp = connected_components(adj[idx][:, idx], directed=False)
+            pieces.append((idx, n_comp, comp))
+        total = pieces[0][1] + pieces[1][1]
+        if total == 2 or total >= best:
+            return mask
+        best = total
+        for side, (idx, n_comp, comp) in zip((True, False), pieces):
             if n_comp <= 1:
                 continue
             piece_area = np.bincount(comp, weights=area[idx], minlength=n_comp)
-            keep = int(np.argmax(piece_area))
-            move = idx[comp != keep]
-            mask[move] = not side
-            changed = True
-        if not changed:
+            mask[idx[comp != int(np.argmax(piece_area))]] = not side
+            # The other side changed: recount before moving its pieces.
             break
-    return mask
 
 
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
@@ -465,13 +479,18 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
             y, forced)
 
 
-def recursive_bisection(adjacency, n_segments=None, *, area=None, volume=None,
-                        split_order="faces", n_vectors=2, solver="auto", seed=0,
-                        min_faces=1, max_score=np.inf, max_segments=64,
-                        multi_sweep=False, normalize=True, warm_start=True, progress=None,
-                        node_faces=None, balance=1.0, forced_score=np.inf, forced_balance=None,
-                        size=None, min_size=None, mass=None, lengths=None, explore=1.0,
-                        stop_rule="skip"):
+def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, *,
+                        area: ArrayLike | None = None, volume: ArrayLike | None = None,
+                        split_order: str = "faces", n_vectors: int = 2, solver: str = "auto",
+                        seed: int = 0, min_faces: int = 1, max_score: float = np.inf,
+                        max_segments: int = 64, multi_sweep: bool = False,
+                        normalize: bool = True, warm_start: bool = True,
+                        progress: Progress | None = None, node_faces: list | None = None,
+                        balance: float = 1.0, forced_score: float = np.inf,
+                        forced_balance: float | None = None, size: ArrayLike | None = None,
+                        min_size: float | None = None, mass: ArrayLike | None = None,
+                        lengths: SparseMatrix | None = None, explore: float = 1.0,
+                        stop_rule: str = "skip") -> tuple[Labels, Hierarchy]:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters

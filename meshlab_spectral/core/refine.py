@@ -115,7 +115,10 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
     lab = np.asarray(labels, np.int64).copy()
     area = np.asarray(area, np.float64)
     total = area.sum()
-    for _ in range(50):
+    # Terminates: every pass moves at least one small piece into the label of
+    # an adjacent piece, so the number of pieces drops by one or more (at most
+    # n passes; chains of small pieces may need that many, hence no cap).
+    while True:
         # Pieces = connected components of the graph restricted to same-label edges.
         coo = a.tocoo()
         same = lab[coo.row] == lab[coo.col]

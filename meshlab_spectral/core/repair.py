@@ -29,6 +29,7 @@ with nothing to segment (no faces, or no face with area) is an error.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -38,6 +39,9 @@ from ..errors import MeshError
 from .dual_graph import face_adjacency
 from .mesh_checks import check_arrays, unit_scale
 from .shape_index import face_areas
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike
 
 __all__ = ["PreparedMesh", "prepare_mesh", "WELD_TOLERANCE"]
 
@@ -79,11 +83,11 @@ class PreparedMesh:
     flipped: np.ndarray
     n_nonmanifold_edges: int
     adjacency: object = None
-    areas: np.ndarray = None
+    areas: np.ndarray | None = None
     scale: float = 1.0
     defects: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
-    source: tuple = field(default=None, repr=False)
+    source: tuple | None = field(default=None, repr=False)
 
     @property
     def n_faces(self):
@@ -128,7 +132,8 @@ class PreparedMesh:
         return total / np.maximum(count, 1)
 
 
-def prepare_mesh(vertices, faces, name="input", weld_tolerance=WELD_TOLERANCE):
+def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
+                 weld_tolerance: float = WELD_TOLERANCE) -> PreparedMesh:
     """Make the working copy of a triangle mesh (see the module doc).
 
     Parameters

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -21,7 +22,10 @@ from ..errors import MeshError, ParameterError
 from .presets import DEFAULT_PRESET, resolve_options
 from .recursive import Hierarchy, canonical_labels, recursive_bisection
 from .refine import merge_fragments, refine_boundaries
-from .repair import prepare_mesh
+from .repair import PreparedMesh, prepare_mesh
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Labels, Progress
 
 __all__ = ["Segmentation", "segment", "segment_prepared", "smooth_face_values"]
 
@@ -60,15 +64,15 @@ class Segmentation:
     notes: list = field(default_factory=list)
 
     @property
-    def n_segments(self):
+    def n_segments(self) -> int:
         return int(self.labels.max()) + 1 if self.labels.size else 0
 
     @property
-    def n_levels(self):
+    def n_levels(self) -> int:
         """The largest count :meth:`labels_at` can give (every recorded split)."""
         return self.hierarchy.max_segments
 
-    def labels_at(self, n_segments):
+    def labels_at(self, n_segments: int) -> Labels:
         """Labels with exactly ``n_segments`` parts, read off the hierarchy (no recomputation).
 
         Any count from 1 to :attr:`n_levels`: coarser than the result by undoing
@@ -82,7 +86,7 @@ class Segmentation:
         """
         return self._finish(self.hierarchy.labels(int(n_segments)))
 
-    def labels_at_score(self, max_score):
+    def labels_at_score(self, max_score: float) -> Labels:
         """Labels after every recorded split whose stopping score is at most ``max_score``
         (and whose parent split is kept): "coarser" or "finer" without a count.
 
@@ -95,7 +99,7 @@ class Segmentation:
     def _finish(self, labels):
         return self.postprocess(labels) if self.postprocess is not None else labels
 
-    def tree(self):
+    def tree(self) -> dict:
         """The hierarchy as a JSON-ready dict.
 
         Returns
@@ -200,9 +204,11 @@ class _Stopwatch:
         self._t, self._c = t, c
 
 
-def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, seed=0,
-            name="input", progress=None, prepared=None, face_groups=None, threads=1,
-            repair=True, **options):
+def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
+            n_segments: int | None = None, preset: str = DEFAULT_PRESET, *, seed: int = 0,
+            name: str = "input", progress: Progress | None = None,
+            prepared: PreparedMesh | None = None, face_groups: ArrayLike | None = None,
+            threads: int | None = 1, repair: bool = True, **options) -> Segmentation:
     """Segment a triangle mesh into parts by recursive spectral Cheeger cuts.
 
     Ordinary defects (duplicate vertices, unwelded seams, zero-area and
@@ -260,9 +266,11 @@ def segment(vertices, faces, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, 
                             repair=repair, **params)
 
 
-def segment_prepared(prepared, k1, k2, n_segments=None, preset=DEFAULT_PRESET, *, seed=0,
-                     name="input", progress=None, face_groups=None, threads=1, repair=True,
-                     **options):
+def segment_prepared(prepared: PreparedMesh, k1: ArrayLike, k2: ArrayLike,
+                     n_segments: int | None = None, preset: str = DEFAULT_PRESET, *,
+                     seed: int = 0, name: str = "input", progress: Progress | None = None,
+                     face_groups: ArrayLike | None = None, threads: int | None = 1,
+                     repair: bool = True, **options) -> Segmentation:
     """:func:`segment` on a working copy, with curvatures per *working* vertex.
 
     The host layer computes curvatures on ``prepared.vertices`` and

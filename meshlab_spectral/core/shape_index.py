@@ -28,7 +28,12 @@ scale of the whole object.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats, NDArray
 
 __all__ = [
     "sort_principal_curvatures",
@@ -44,7 +49,7 @@ __all__ = [
 DEFAULT_FLAT_THRESHOLD = 0.05
 
 
-def sort_principal_curvatures(ka, kb):
+def sort_principal_curvatures(ka: ArrayLike, kb: ArrayLike) -> tuple[Floats, Floats]:
     """Order two principal curvature arrays as ``k1 >= k2``.
 
     pymeshlab's "Min Curvature" and "Max Curvature" outputs are the two
@@ -67,7 +72,8 @@ def sort_principal_curvatures(ka, kb):
     return np.maximum(ka, kb), np.minimum(ka, kb)
 
 
-def face_principal_curvatures(faces, k1, k2):
+def face_principal_curvatures(faces: ArrayLike, k1: ArrayLike,
+                              k2: ArrayLike) -> tuple[Floats, Floats]:
     """Per-face principal curvatures: the mean over the face's three vertices.
 
     Parameters
@@ -84,7 +90,7 @@ def face_principal_curvatures(faces, k1, k2):
             np.asarray(k2, np.float64)[faces].mean(axis=1))
 
 
-def shape_index(k1, k2):
+def shape_index(k1: ArrayLike, k2: ArrayLike) -> Floats:
     """Shape index in [0, 1] on the paper's scale (1 = convex cap, see module doc).
 
     Parameters
@@ -103,21 +109,21 @@ def shape_index(k1, k2):
     return 0.5 + np.arctan2(k1 + k2, np.abs(k1 - k2)) / np.pi
 
 
-def curvedness(k1, k2):
+def curvedness(k1: ArrayLike, k2: ArrayLike) -> Floats:
     """Curvedness ``sqrt((k1**2 + k2**2) / 2)`` (1 / length), shape (n,)."""
     k1 = np.asarray(k1, np.float64)
     k2 = np.asarray(k2, np.float64)
     return np.sqrt(0.5 * (k1 * k1 + k2 * k2))
 
 
-def face_areas(vertices, faces):
+def face_areas(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Triangle areas, shape (n_faces,), in squared mesh units."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
     return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
 
 
-def mesh_scale(vertices, faces, areas=None):
+def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None) -> float:
     """Average radius: area-weighted mean distance of the surface to its centroid.
 
     This is the normalisation the Princeton benchmark uses for the Cut
@@ -143,7 +149,8 @@ def mesh_scale(vertices, faces, areas=None):
     return float((np.linalg.norm(centers - centroid, axis=1) * areas).sum() / total)
 
 
-def flat_faces(curv, scale, threshold=DEFAULT_FLAT_THRESHOLD):
+def flat_faces(curv: ArrayLike, scale: float,
+               threshold: float = DEFAULT_FLAT_THRESHOLD) -> NDArray[np.bool_]:
     """Faces whose curvedness is negligible at the mesh's scale.
 
     Parameters

@@ -24,12 +24,16 @@ output is bit-for-bit repeatable for the same input.
 from __future__ import annotations
 
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats, SparseMatrix
 
 __all__ = ["spectral_embedding", "normalize_rows", "fiedler_vector", "choose_solver"]
 
@@ -45,7 +49,7 @@ def _have_pyamg():
     return True
 
 
-def choose_solver(n_nodes):
+def choose_solver(n_nodes: int) -> str:
     """Solver name ``"auto"`` resolves to for a graph of ``n_nodes`` nodes."""
     if n_nodes <= DENSE_MAX:
         return "dense"
@@ -61,8 +65,9 @@ def _fix_signs(vectors):
     return vectors * signs
 
 
-def spectral_embedding(adjacency, n_vectors=2, *, solver="auto", seed=0, tol=1e-8,
-                       initial=None, mass=None):
+def spectral_embedding(adjacency: SparseMatrix, n_vectors: int = 2, *, solver: str = "auto",
+                       seed: int = 0, tol: float = 1e-8, initial: ArrayLike | None = None,
+                       mass: ArrayLike | None = None) -> tuple[Floats, Floats]:
     """Smallest generalized eigenpairs of ``(D - A) u = lambda M u``.
 
     ``M = D`` (the weighted degree) by default: the paper's ``D^-1 L``. With
@@ -202,7 +207,7 @@ def _lobpcg(lap, m, k, rng, tol, initial):
     return vals, vecs
 
 
-def normalize_rows(vectors):
+def normalize_rows(vectors: ArrayLike) -> Floats:
     """Scale each row to unit Euclidean length (Ng, Jordan & Weiss); zero rows stay zero.
 
     Parameters
@@ -218,8 +223,9 @@ def normalize_rows(vectors):
     return v / np.where(norm > 0, norm, 1.0)
 
 
-def fiedler_vector(adjacency, n_vectors=2, *, solver="auto", seed=0, initial=None,
-                   normalize=True, mass=None):
+def fiedler_vector(adjacency: SparseMatrix, n_vectors: int = 2, *, solver: str = "auto",
+                   seed: int = 0, initial: ArrayLike | None = None, normalize: bool = True,
+                   mass: ArrayLike | None = None) -> tuple[Floats, Floats, Floats]:
     """Face weight ``y``: column 1 of the (row-normalised) spectral embedding.
 
     Parameters

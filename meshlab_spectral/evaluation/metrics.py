@@ -46,6 +46,7 @@ Conventions follow the benchmark's own evaluation code:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -53,6 +54,9 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..core.dual_graph import face_adjacency
 from ..core.shape_index import face_areas, mesh_scale
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats, NDArray, SparseMatrix
 
 __all__ = [
     "contingency",
@@ -76,7 +80,7 @@ def _relabel(labels):
     return np.unique(np.asarray(labels).ravel(), return_inverse=True)[1].ravel()
 
 
-def contingency(a, b, weights=None):
+def contingency(a: ArrayLike, b: ArrayLike, weights: ArrayLike | None = None) -> NDArray:
     """Contingency table of two labelings.
 
     Parameters
@@ -100,13 +104,13 @@ def _pairs(x):
     return (x * (x - 1) / 2).sum()
 
 
-def same_segment_fraction(labels):
+def same_segment_fraction(labels: ArrayLike) -> float:
     """Fraction of unordered face pairs in the same segment, in [0, 1]."""
     n = np.asarray(labels).size
     return float(_pairs(np.bincount(_relabel(labels))) / (n * (n - 1) / 2))
 
 
-def rand_index_error(a, b):
+def rand_index_error(a: ArrayLike, b: ArrayLike) -> float:
     """``1 - RI`` of two labelings of the same faces, in [0, 1] (0 = identical partitions)."""
     a = np.asarray(a).ravel()
     b = np.asarray(b).ravel()
@@ -122,7 +126,7 @@ def rand_index_error(a, b):
     return float(max(sa + sb - 2 * both, 0.0) / (n * (n - 1) / 2))
 
 
-def hamming_distance(a, b, areas):
+def hamming_distance(a: ArrayLike, b: ArrayLike, areas: ArrayLike) -> tuple[float, float, float]:
     """Area-weighted Hamming distance of ``a`` (evaluated) against ``b`` (reference).
 
     Returns
@@ -136,7 +140,8 @@ def hamming_distance(a, b, areas):
     return float((rm + rf) / 2), float(rm), float(rf)
 
 
-def consistency_error(a, b, areas=None):
+def consistency_error(a: ArrayLike, b: ArrayLike,
+                      areas: ArrayLike | None = None) -> tuple[float, float]:
     """Global and Local Consistency Errors (Martin et al.), as the benchmark's code computes them.
 
     Every face counts once (the frequencies are face counts); the refinement
@@ -176,7 +181,7 @@ def consistency_error(a, b, areas=None):
     return float(gce), float(lce)
 
 
-def cut_vertices(labels, adjacency):
+def cut_vertices(labels: ArrayLike, adjacency) -> NDArray:
     """Vertices on a cut: endpoints of interior edges between different segments.
 
     Parameters
@@ -205,7 +210,7 @@ def _edge_graph(vertices, faces):
     return g + g.T
 
 
-def cut_distance_field(graph, cut):
+def cut_distance_field(graph: SparseMatrix, cut: ArrayLike) -> Floats:
     """Distance along mesh edges from every vertex to the nearest vertex of ``cut``.
 
     Returns
@@ -221,7 +226,8 @@ def cut_distance_field(graph, cut):
 UNREACHABLE = float(np.finfo(np.float32).max)
 
 
-def cut_discrepancy(cut_a, field_a, cut_b, field_b, radius):
+def cut_discrepancy(cut_a: ArrayLike, field_a: ArrayLike, cut_b: ArrayLike, field_b: ArrayLike,
+                    radius: float) -> float:
     """Cut Discrepancy from precomputed cuts and their distance fields.
 
     As the benchmark's code: the mean, over the cut vertices of both
@@ -249,7 +255,7 @@ def cut_discrepancy(cut_a, field_a, cut_b, field_b, radius):
     return float(d.sum() / d.size / radius)
 
 
-def npri(a, references, p0):
+def npri(a: ArrayLike, references: list, p0: float) -> float:
     """3D Normalized Probabilistic Rand Index of ``a`` against a set of references.
 
     Parameters
@@ -267,7 +273,7 @@ def npri(a, references, p0):
     return npri_from_terms(pri, pbar, p0)
 
 
-def npri_from_terms(pri, pbar, p0):
+def npri_from_terms(pri: float, pbar: float, p0: float) -> float:
     """3D-NPRI from the probabilistic Rand index ``pri`` and the references'
     mean same-segment fraction ``pbar`` (see module doc), for a data-set ``p0``."""
     expected = p0 * pbar + (1 - p0) * (1 - pbar)

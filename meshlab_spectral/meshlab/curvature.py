@@ -8,10 +8,14 @@ and the values are returned in the caller's vertex order.
 from __future__ import annotations
 
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import MeshError, ParameterError
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats
 
 __all__ = ["CURVATURE_METHODS", "DEFAULT_CURVATURE_METHOD", "ISOLATED_METHODS", "principal_curvatures",
            "resolve_curvature_method"]
@@ -102,8 +106,10 @@ def _unit_scale(vertices):
     return float(np.ldexp(1.0, -int(np.frexp(top)[1])))
 
 
-def principal_curvatures(vertices, faces, method=DEFAULT_CURVATURE_METHOD, name="input",
-                         repair=False, isolate=None):
+def principal_curvatures(vertices: ArrayLike, faces: ArrayLike,
+                         method: str = DEFAULT_CURVATURE_METHOD, name: str = "input",
+                         repair: bool = False,
+                         isolate: bool | None = None) -> tuple[Floats, Floats]:
     """Per-vertex principal curvatures from pymeshlab, on a private copy.
 
     Parameters

@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,11 @@ from ..core.segmentation import Segmentation, segment_prepared
 from ..errors import MeshError, ParameterError
 from .curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures
 from .io import _exceptions, _pymeshlab, load_meshset, mesh_arrays, save_meshset
+
+if TYPE_CHECKING:
+    import pymeshlab
+
+    from .._types import ArrayLike, NDArray, PathLike, Progress
 
 log = logging.getLogger("meshlab_spectral")
 
@@ -63,9 +69,12 @@ def _resolve_source(source, name=None):
     raise TypeError(f"expected a pymeshlab.MeshSet, pymeshlab.Mesh or a path, got {type(source).__name__}")
 
 
-def segment_meshset(source, n_segments=None, preset=DEFAULT_PRESET, *,
-                    curvature_method=DEFAULT_CURVATURE_METHOD, repair=True, seed=0,
-                    progress=None, face_groups=None, name=None, threads=1, **options):
+def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
+                    n_segments: int | None = None, preset: str = DEFAULT_PRESET, *,
+                    curvature_method: str = DEFAULT_CURVATURE_METHOD, repair: bool = True,
+                    seed: int = 0, progress: Progress | None = None,
+                    face_groups: ArrayLike | None = None, name: str | None = None,
+                    threads: int | None = 1, **options) -> Segmentation:
     """Segment the current mesh of a MeshSet (or a Mesh, or a file) without changing it.
 
     Defects are handled on a working copy (:func:`~meshlab_spectral.core.repair.prepare_mesh`):
@@ -130,7 +139,7 @@ _BASE_COLORS = np.array([
 ], dtype=np.uint8)
 
 
-def palette(n):
+def palette(n: int) -> NDArray:
     """Fixed distinguishable colours for labels 0..n-1, shape (n, 3), uint8.
 
     The first 20 are a hand-picked qualitative set; beyond that hues step by
@@ -221,10 +230,12 @@ class ApplyResult:
     layer_ids: list
 
 
-def apply(ms, n_segments=None, preset=DEFAULT_PRESET, *, attribute="segment",
-          color=True, quality=True, split_layers=False, curvature_method=DEFAULT_CURVATURE_METHOD,
-          repair=True, seed=0, progress=None, face_groups=None, name=None, threads=1,
-          **options):
+def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DEFAULT_PRESET,
+          *, attribute: str = "segment", color: bool = True, quality: bool = True,
+          split_layers: bool = False, curvature_method: str = DEFAULT_CURVATURE_METHOD,
+          repair: bool = True, seed: int = 0, progress: Progress | None = None,
+          face_groups: ArrayLike | None = None, name: str | None = None,
+          threads: int | None = 1, **options) -> ApplyResult:
     """Segment the current mesh of ``ms`` and write the result back into it.
 
     Writes face quality = segment id (if ``quality``), face colour from

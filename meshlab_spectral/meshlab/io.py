@@ -14,6 +14,7 @@ import os
 import shutil
 import tempfile
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,11 @@ from ..core.mesh_checks import check_arrays
 from ..errors import MeshError
 from . import fileio as msio
 from .meshfile import MeshFileScan, scan_mesh_file
+
+if TYPE_CHECKING:
+    import pymeshlab
+
+    from .._types import NDArray, PathLike
 
 __all__ = ["LoadedMesh", "load_mesh_file", "load_meshset", "mesh_arrays", "save_meshset",
            "keep_cwd"]
@@ -109,7 +115,7 @@ class keep_cwd:
         return False
 
 
-def load_mesh_file(path):
+def load_mesh_file(path: PathLike) -> LoadedMesh:
     """Load a mesh file, checking its content before pymeshlab reads it.
 
     OFF, PLY, OBJ and STL files are parsed with numpy first
@@ -198,7 +204,7 @@ def _ascii_alias(path):
         shutil.rmtree(work, ignore_errors=True)
 
 
-def load_meshset(path):
+def load_meshset(path: PathLike) -> pymeshlab.MeshSet:
     """Load a mesh file into a new MeshSet (see :func:`load_mesh_file` for the checks).
 
     Returns
@@ -243,7 +249,7 @@ def _match_faces(scan, mesh, path):
     return owner
 
 
-def mesh_arrays(mesh, name="input"):
+def mesh_arrays(mesh: pymeshlab.Mesh, name: str = "input") -> tuple[NDArray, NDArray]:
     """Vertices and faces of a pymeshlab Mesh, validated.
 
     Returns
@@ -257,7 +263,8 @@ def mesh_arrays(mesh, name="input"):
     return check_arrays(mesh.vertex_matrix(), mesh.face_matrix(), name)
 
 
-def save_meshset(ms, path, *, overwrite=True, **save_options):
+def save_meshset(ms: pymeshlab.MeshSet, path: PathLike, *, overwrite: bool = True,
+                 **save_options) -> None:
     """Save the current mesh atomically, with its companion files.
 
     pymeshlab writes into a private folder beside the target, under the

@@ -41,10 +41,16 @@ import re
 import tempfile
 import xml.parsers.expat
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
 from ..errors import ParameterError, ScriptError
 from ..core.presets import OPTION_DOCS
+
+if TYPE_CHECKING:
+    import pymeshlab
+
+    from .._types import PathLike, Progress
 
 __all__ = ["Step", "FilterScript", "load_script", "parse_script", "run_script", "compose",
            "segment_filter_xml", "SEGMENT_FILTER", "PACKAGE_FILTERS"]
@@ -203,7 +209,7 @@ def _check_value(step, pname, attrs, ptype, base_dir, errors):
         errors.append(f"{where}: value {value!r} is not a valid {ptype} ({exc})")
 
 
-def parse_script(text, path="<script>"):
+def parse_script(text: str, path: PathLike = "<script>") -> list[Step]:
     """Parse MLX text into steps (no validation of names).
 
     Raises
@@ -318,7 +324,7 @@ _PATTERN_KEY = re.compile(r"\{([^{}]*)\}")
 PATTERN_KEYS = ("i", "stem")
 
 
-def check_pattern(pattern):
+def check_pattern(pattern: str) -> str:
     """``Pattern`` of "Save Segment Layers": only ``{i}`` and ``{stem}`` (no format specs)."""
     keys = _PATTERN_KEY.findall(pattern)
     bad = [k for k in keys if k not in PATTERN_KEYS]
@@ -332,7 +338,7 @@ def check_pattern(pattern):
     return pattern
 
 
-def fill_pattern(pattern, i, stem):
+def fill_pattern(pattern: str, i: int, stem: str) -> str:
     """The file name of segment ``i``: plain substitution, no format mini-language."""
     safe = re.sub(r"[^\w.-]", "_", os.path.basename(stem)) or "mesh"
     return pattern.replace("{i}", str(int(i))).replace("{stem}", safe)
@@ -373,7 +379,8 @@ def _check_segment_step(step, errors):
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
-def load_script(path, base_dir=None, overwrite=False):
+def load_script(path: PathLike, base_dir: PathLike | None = None,
+                overwrite: bool = False) -> FilterScript:
     """Read and validate an MLX script; nothing is executed.
 
     Everything the run will need is checked here: filter names, parameter
@@ -524,7 +531,9 @@ def _resolve(path, base_dir):
     return path if os.path.isabs(path) else os.path.join(base_dir, path)
 
 
-def run_script(script, ms, base_dir=None, progress=None, overwrite=None, threads=1):
+def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike | None = None,
+               progress: Progress | None = None, overwrite: bool | None = None,
+               threads: int | None = 1) -> list:
     """Execute a validated script on ``ms``.
 
     Parameters
@@ -645,7 +654,7 @@ def _segment_arguments(step):
                 seed=p.get("Seed", 0), **kw)
 
 
-def segment_filter_xml(n_segments=None, preset=None, **params):
+def segment_filter_xml(n_segments: int | None = None, preset: str | None = None, **params) -> str:
     """The ``<filter>`` element of a segmentation step, for recording chains.
 
     Parameters
@@ -677,7 +686,7 @@ def segment_filter_xml(n_segments=None, preset=None, **params):
     return f" <filter name={quoteattr(SEGMENT_FILTER)}>\n{body}\n </filter>"
 
 
-def compose(path, *parts):
+def compose(path: PathLike, *parts: str | PathLike) -> None:
     """Write one MLX script from parts, atomically.
 
     Parameters
