@@ -60,9 +60,9 @@ def main():
     p.add_argument("--jobs", type=int, default=2)
     a = p.parse_args()
     base = PRESETS[a.preset]
-    tune, hold = split_ids()
     # Unpack an archive once for all the variants, not once per run directory.
     data_dir, table = resolve_data(a.data, os.path.join(a.out, ".data"))
+    tune, hold = split_ids(table)
     rows = []
     for name, what, opts in variants(base):
         summary, failures = run_benchmark(data_dir, os.path.join(a.out, "runs", name.strip("- ").replace(" ", "_")),

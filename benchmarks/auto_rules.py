@@ -72,7 +72,7 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     data_dir, table = resolve_data(a.data, os.path.join(a.out, ".data"))
     k_of = {r["id"]: int(r["k"]) for r in csv.DictReader(open(table), delimiter="\t")}
-    tune, _ = split_ids()
+    tune, _ = split_ids(table)
     results = {r.key: r.value for r in run_tasks(deep_model, [(m, (m, data_dir, {}), {})
                                                               for m in tune], a.jobs) if r.ok}
     report = {"command": "python benchmarks/auto_rules.py " + " ".join(sys.argv[1:]), "rules": {}}

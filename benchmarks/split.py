@@ -6,18 +6,12 @@ Within each category the models are sorted by id; the first five are the
 """
 
 import csv
-import os
 
-DEFAULT_TABLE = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "psb", "nseg_dev.tsv")
-
-
-def split_ids(table=DEFAULT_TABLE):
-    """(tuning ids, held-out ids) as lists of str."""
-    with open(table) as fh:
-        rows = list(csv.DictReader(fh, delimiter="\t"))
+def split_pairs(pairs):
+    """(tuning ids, held-out ids) of ``(id, category)`` pairs, as lists of str."""
     by_cat = {}
-    for r in rows:
-        by_cat.setdefault(r["category"], []).append(int(r["id"]))
+    for mid, cat in pairs:
+        by_cat.setdefault(cat, []).append(int(mid))
     tune, hold = [], []
     for ids in by_cat.values():
         ids.sort()
@@ -26,9 +20,17 @@ def split_ids(table=DEFAULT_TABLE):
     return tune, hold
 
 
+def split_ids(table):
+    """(tuning ids, held-out ids) of a segment-count table (the data's ``nseg*.tsv``,
+    as :func:`meshlab_spectral.evaluation.benchmark.resolve_data` finds it)."""
+    with open(table) as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    return split_pairs((r["id"], r["category"]) for r in rows)
+
+
 if __name__ == "__main__":
     import sys
 
-    t, h = split_ids(*sys.argv[1:2])
+    t, h = split_ids(sys.argv[1])
     print("tune:", ",".join(t))
     print("holdout:", ",".join(h))

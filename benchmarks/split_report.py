@@ -10,13 +10,13 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from split import split_ids  # noqa: E402
+from split import split_pairs  # noqa: E402
 
 METRICS = ("RI_error", "HD", "Rm", "Rf", "CD", "GCE", "LCE", "NPRI", "GCE_faces", "LCE_faces")
 
 
 def split_means(results):
-    tune, hold = split_ids()
+    tune, hold = split_pairs((mid, r["category"]) for mid, r in results["models"].items())
     out = {}
     for name, ids in (("tuning", tune), ("held-out", hold)):
         rows = [results["models"][i] for i in ids if i in results["models"]]

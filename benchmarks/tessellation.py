@@ -98,7 +98,7 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     orig_dir, table = resolve_data(a.original, os.path.join(a.out, ".data"))
     rows = read_table(table)
-    tune, hold = split_ids()
+    tune, hold = split_ids(table)
     report = {"command": "python benchmarks/tessellation.py " + " ".join(sys.argv[1:]),
               "presets": {}}
     ratios = {mid: area_ratio(*_mesh(os.path.join(orig_dir, "off", f"{mid}.off")))

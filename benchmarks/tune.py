@@ -16,7 +16,7 @@ import sys
 sys.path.insert(0, os.path.dirname(__file__))
 from split import split_ids  # noqa: E402
 
-from meshlab_spectral.evaluation.benchmark import run_benchmark  # noqa: E402
+from meshlab_spectral.evaluation.benchmark import resolve_data, run_benchmark  # noqa: E402
 from meshlab_spectral.cli import _option_arg  # noqa: E402
 
 
@@ -31,7 +31,10 @@ def main():
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("-o", "--option", action="append", type=_option_arg, default=[])
     a = p.parse_args()
-    tune, hold = split_ids()
+    # The split comes from the data's own table (unpacked once into OUT/.data,
+    # where run_benchmark looks too).
+    _, table = resolve_data(a.data, os.path.join(a.out, ".data"))
+    tune, hold = split_ids(table)
     ids = None if a.all else (hold if a.holdout else tune)
     summary, failures = run_benchmark(a.data, a.out, a.preset, auto=a.auto, jobs=a.jobs,
                                       options=dict(a.option), ids=ids, references=False)

@@ -39,9 +39,9 @@ def main():
     p.add_argument("--only", default="original," + ",".join(VARIANTS))
     p.add_argument("-o", "--option", action="append", type=_option_arg, default=[])
     a = p.parse_args()
-    tune, hold = split_ids()
+    orig_dir, table = resolve_data(a.data, os.path.join(a.out, ".data"))
+    tune, hold = split_ids(table)
     ids = hold if a.holdout else tune
-    orig_dir, _ = resolve_data(a.data, os.path.join(a.out, ".data"))
     out = {"options": dict(a.option), "preset": a.preset, "auto": a.auto}
     runs = a.only.split(",")
     for var in runs:

@@ -1,5 +1,8 @@
 import json
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pymeshlab
@@ -182,3 +185,17 @@ def test_benchmark_reads_a_tar_archive_and_unpacks_only_the_ids_asked(tmp_path):
     assert list(res["models"]) == ["2"]
     unpacked = out / ".data" / "psb-test"
     assert (unpacked / "off" / "2.off").exists() and not (unpacked / "off" / "1.off").exists()
+
+
+def test_split_script_takes_the_first_five_ids_of_each_category_from_the_data_table(tmp_path):
+    """benchmarks/split.py reads the table that comes with the data (not a path
+    relative to the checkout): ids sorted numerically within each category."""
+    table = tmp_path / "nseg_dev.tsv"
+    rows = ["id\tcategory\tk"] + [f"{i}\tA\t3" for i in (12, 3, 7, 1, 100, 5, 9)] \
+        + [f"{i}\tB\t2" for i in (40, 20, 30)]
+    table.write_text("\n".join(rows) + "\n")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "split.py"
+    out = subprocess.run([sys.executable, str(script), str(table)], capture_output=True,
+                         text=True, check=True, cwd=tmp_path).stdout.split("\n")
+    assert out[0] == "tune: 1,3,5,7,9,20,30,40"
+    assert out[1] == "holdout: 12,100"
