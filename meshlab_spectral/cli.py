@@ -571,6 +571,8 @@ def cmd_segment(args):
             fileio.write_seg(lm.input_labels(seg.labels), seg_path)
     if json_path:
         summary = segmentation_summary(seg, args.input)
+        summary["curvature_method"] = args.curvature
+        summary["seed"] = args.seed
         summary["attributes"] = res.attributes
         summary["notes"] = lm.notes + seg.notes
         summary["tree"] = seg.tree()
@@ -725,8 +727,9 @@ def cmd_batch(args):
         print(f"warning: {problem}", file=sys.stderr)
     before = (f", {summary.failed_before} failed before (not retried; --retry-failed)"
               if summary.failed_before else "")
-    print(f"batch: {summary.done} done, {summary.skipped} up to date, {summary.failed} failed"
-          f"{before}, {summary.total} total, {summary.seconds:.1f} s", file=sys.stderr)
+    if not args.quiet or not summary.ok:  # -q: silent when everything went well
+        print(f"batch: {summary.done} done, {summary.skipped} up to date, {summary.failed} "
+              f"failed{before}, {summary.total} total, {summary.seconds:.1f} s", file=sys.stderr)
     for f in summary.failures:
         print(f"FAILED {f['input']}: {(f['error'] or '').splitlines()[0]}", file=sys.stderr)
     return EXIT_OK if summary.ok else EXIT_FAILED

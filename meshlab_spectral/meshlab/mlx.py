@@ -118,8 +118,12 @@ class FilterScript:
 
 
 def _python_name(gui_name):
-    """MeshLab GUI filter name -> pymeshlab's (old-style) function name."""
-    return re.sub(r"[^0-9a-z]+", "_", gui_name.lower()).strip("_")
+    """MeshLab GUI filter name -> pymeshlab's old-style function name (its own rule:
+    lower case, space / slash / dash -> ``_``, ``().,'":+`` dropped, a Python
+    keyword gets a trailing ``_``)."""
+    name = re.sub(r"[ /-]", "_", gui_name.lower())
+    name = re.sub(r"[().,'\":+]+", "", name)
+    return name + "_" if keyword.iskeyword(name) else name
 
 
 _NATIVE = {}
@@ -165,19 +169,91 @@ def _native_params(name):
 
 
 def _resolve_native(gui_name):
+    """(pymeshlab function name or None, whether pymeshlab must confirm the GUI name).
+
+    pymeshlab finds a script's filters by their MeshLab GUI names; its table of
+    old-style names (``keys.txt``) maps most of them to today's function names.
+    MeshLab renamed a few GUI names after that table was written (a typo fixed:
+    "Re-Orient all faces coherently", old name ``..._coherentely``), and newer
+    filters are not in it: those are matched to the closest old name for
+    parameter checking, and confirmed by :func:`_pymeshlab_knows`.
+    """
     t = _native_tables()
     old = _python_name(gui_name)
     new = t["mapping"].get(old, old)
-    return new if new in t["names"] else None
+    if new in t["names"]:
+        return new, False
+    close = difflib.get_close_matches(old, list(t["mapping"]), n=1, cutoff=0.93)
+    if close and t["mapping"][close[0]] in t["names"]:
+        return t["mapping"][close[0]], True
+    return None, True
+
+
+_PROBE = r"""
+import os, sys, tempfile
+from xml.sax.saxutils import quoteattr
+import pymeshlab
+ms = pymeshlab.MeshSet()
+ms.create_tetrahedron()
+fd, path = tempfile.mkstemp(suffix=".mlx")
+with os.fdopen(fd, "w", encoding="utf-8") as fh:
+    fh.write("<!DOCTYPE FilterScript>\n<FilterScript>\n <filter name=" + quoteattr(sys.argv[1])
+             + "/>\n</FilterScript>\n")
+ms.load_filter_script(path)
+os.remove(path)
+try:
+    ms.apply_filter_script()
+except Exception as exc:
+    if "Something really bad happened" in str(exc):
+        sys.exit(17)
+"""
+
+
+def _pymeshlab_knows(gui_name, timeout=30.0):
+    """Whether pymeshlab's script runner finds a filter of this GUI name.
+
+    Asked in a fresh interpreter: the filter is run once with its defaults on
+    a tetrahedron there (an unknown name fails before anything runs, with
+    pymeshlab's "Something really bad happened"). A filter that errors on the
+    tetrahedron, is slow or aborts that process was found, so it counts as known.
+    """
+    import subprocess
+    import sys
+
+    try:
+        res = subprocess.run([sys.executable, "-c", _PROBE, gui_name], capture_output=True,
+                             timeout=timeout, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return True
+    return res.returncode != 17
 
 
 _BOOL = {"true": True, "false": False, "1": True, "0": False}
+
+
+#: Types whose value MeshLab writes as several attributes instead of ``value``.
+_COMPOUND = {
+    "RichPosition": ("x", "y", "z"), "RichDirection": ("x", "y", "z"),
+    "RichPoint3f": ("x", "y", "z"), "RichColor": ("r", "g", "b", "a"),
+    "RichMatrix44f": tuple(f"val{i}" for i in range(16)),
+}
 
 
 def _check_value(step, pname, attrs, ptype, base_dir, errors):
     value = attrs.get("value")
     line = attrs["line"]
     where = f"line {line}: filter {step.name!r} parameter {pname!r}"
+    parts = _COMPOUND.get(attrs.get("type") or ptype)
+    if value is None and parts:
+        missing = [k for k in parts if k not in attrs]
+        if missing:
+            errors.append(f"{where}: missing attribute(s) {', '.join(missing)}")
+            return
+        try:
+            [float(attrs[k]) for k in parts]
+        except ValueError:
+            errors.append(f"{where}: {', '.join(parts)} must be numbers")
+        return
     if value is None:
         errors.append(f"{where}: missing value attribute")
         return
@@ -416,7 +492,21 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
         if step.name in PACKAGE_FILTERS:
             _check_package_step(step, base_dir, rules, errors)
             continue
-        native = _resolve_native(step.name)
+        native, confirm = _resolve_native(step.name)
+        if confirm and not _pymeshlab_knows(step.name):
+            native = None
+        elif confirm and native is None:
+            # pymeshlab runs it, but its parameters cannot be listed from Python:
+            # values are checked by their declared types only.
+            step.native = ""
+            for pname, attrs in step.params.items():
+                if not attrs.get("type"):
+                    errors.append(f"line {attrs['line']}: filter {step.name!r} parameter "
+                                  f"{pname!r} has no type attribute")
+                else:
+                    _check_value(step, pname, attrs, attrs["type"], base_dir, errors)
+            step.xml = _serialize(step)
+            continue
         if native is None:
             known = list(PACKAGE_FILTERS)
             close = difflib.get_close_matches(_python_name(step.name),
@@ -575,7 +665,7 @@ def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike |
     for i, step in enumerate(script.steps):
         where = f"{script.path} line {step.line}: filter {step.name!r}"
         try:
-            if step.native:
+            if step.native is not None:
                 _run_native(ms, step)
                 outputs.append(None)
             elif step.name == SEGMENT_FILTER:

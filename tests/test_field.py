@@ -1,0 +1,199 @@
+"""What a new user types: the installed command, scripts recorded by pymeshlab itself,
+the help text, quiet mode, OBJ outputs, curvature names.
+
+Each test is a promise a field test found broken once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pymeshlab
+import pytest
+
+from meshlab_spectral.core import synthetic
+
+CLI = shutil.which("meshlab-spectral", path=os.path.dirname(sys.executable)) or "meshlab-spectral"
+
+
+def run(args, cwd, timeout=240):
+    return subprocess.run([CLI] + [str(a) for a in args], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture
+def chain_ply(tmp_path):
+    v, f, _ = synthetic.sphere_chain(2, n_rings=20, n_around=12)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, f))
+    path = tmp_path / "chain.ply"
+    ms.save_current_mesh(str(path))
+    return path
+
+
+def _record_chain(ms):
+    """Filters from several pymeshlab categories (smoothing with a parameter named
+    after a Python keyword, cleaning, selection, orientation, quality, colour,
+    transform, remeshing, normals), applied in process so the script is recorded."""
+    ms.apply_coord_taubin_smoothing(lambda_=0.5, mu=-0.53, stepsmoothnum=3)
+    ms.meshing_remove_duplicate_vertices()
+    ms.compute_selection_by_condition_per_face(condselect="fi < 10")
+    ms.set_selection_none()
+    ms.meshing_invert_face_orientation(forceflip=True)
+    ms.meshing_re_orient_faces_coherently()
+    ms.compute_scalar_by_discrete_curvature_per_vertex(curvaturetype="Mean Curvature")
+    ms.compute_color_from_scalar_per_vertex()
+    ms.compute_matrix_from_scaling_or_normalization(axisx=2.0, uniformflag=True)
+    ms.meshing_surface_subdivision_loop(iterations=1)
+    ms.apply_normal_smoothing_per_face()
+
+
+def test_a_script_recorded_by_pymeshlab_replays_with_the_segmentation(tmp_path, chain_ply):
+    from meshlab_spectral.meshlab import mlx
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(chain_ply))
+    _record_chain(ms)
+    recorded = tmp_path / "recorded.mlx"
+    ms.save_filter_script(str(recorded))
+    text = recorded.read_text()
+    assert 'name="lambda"' in text and "Taubin Smooth" in text  # as MeshLab writes it
+    # The oracle: the same filters applied by pymeshlab in this process.
+    expected = ms.current_mesh()
+    script = tmp_path / "chain.mlx"
+    mlx.compose(script, recorded, mlx.segment_filter_xml(3))
+    res = run(["run", script, chain_ply, "out.ply", "-q"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    out = pymeshlab.MeshSet()
+    out.load_new_mesh(str(tmp_path / "out.ply"))
+    got = out.current_mesh()
+    assert got.face_number() == expected.face_number() == 4 * 480  # Loop subdivision ran
+    np.testing.assert_allclose(got.vertex_matrix(), expected.vertex_matrix(), atol=1e-5)
+    np.testing.assert_array_equal(got.face_matrix(), expected.face_matrix())
+    # Vertex colours from "Colorize by vertex Quality" survive the segmentation,
+    # which writes face colours and the segment id as face quality.
+    np.testing.assert_allclose(got.vertex_color_matrix(), expected.vertex_color_matrix(), atol=1e-2)
+    assert sorted(set(got.face_scalar_array().astype(int))) == [0, 1, 2]
+
+
+def test_obj_output_names_its_material_after_itself_and_leaves_no_hidden_file(tmp_path, chain_ply):
+    res = run(["segment", chain_ply, "out.obj", "-k", "2", "-q"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["chain.ply", "out.obj", "out.obj.mtl"]
+    mtllib = [line for line in (tmp_path / "out.obj").read_text().splitlines()
+              if line.startswith("mtllib")]
+    assert mtllib == ["mtllib ./out.obj.mtl"]
+    # pymeshlab reads the colours back through that material file.
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(tmp_path / "out.obj"))
+    colours = {tuple(np.round(c, 3)) for c in ms.current_mesh().face_color_matrix()}
+    assert len(colours) == 2
+
+
+def test_quiet_prints_nothing_on_either_stream(tmp_path, chain_ply):
+    # pymeshlab's plugin loader writes "Reading filter with name ..." lines on
+    # both file descriptors when a script is loaded; -q silences all of it.
+    from meshlab_spectral.meshlab import mlx
+
+    script = tmp_path / "s.mlx"
+    mlx.compose(script, mlx.segment_filter_xml(2))
+    (tmp_path / "in").mkdir()
+    shutil.copy(chain_ply, tmp_path / "in" / "chain.ply")
+    for args in (["segment", chain_ply, "a.ply", "-k", "2", "-q"],
+                 ["run", script, chain_ply, "b.ply", "-q"],
+                 ["batch", "in", "out", "-k", "2", "-q"]):
+        res = run(args, tmp_path)
+        assert res.returncode == 0, (args, res.stderr)
+        assert res.stdout == "" and res.stderr == "", (args, res.stdout, res.stderr)
+    # info's report is its result: -q leaves it, and only it, on stdout.
+    res = run(["info", chain_ply, "-q"], tmp_path)
+    assert res.stderr == "" and "n_faces: 480" in res.stdout and "Reading" not in res.stdout
+    loud = run(["segment", chain_ply, "c.ply", "-k", "2"], tmp_path)
+    assert "2 segments" in loud.stderr  # the check above can fail: without -q it prints
+
+
+@pytest.mark.parametrize("given, canonical", [
+    ("TAUBIN", "Taubin approximation"), ("taubin approximation", "Taubin approximation"),
+    ("pca", "Principal Component Analysis"), ("Discrete", "Discrete"),
+    ("sdqf", "Scale Dependent Quadric Fitting"), ("quadric", "Quadric Fitting"),
+    ("cycles", "Normal Cycles"),
+])
+def test_curvature_short_names_in_any_case(given, canonical):
+    from meshlab_spectral.meshlab.curvature import CURVATURE_METHODS, resolve_curvature_method
+
+    assert canonical in CURVATURE_METHODS
+    assert resolve_curvature_method(given) == canonical
+
+
+def test_the_curvature_method_given_on_the_command_line_is_the_one_used(tmp_path, chain_ply):
+    res = run(["segment", chain_ply, "o.ply", "-k", "2", "--curvature", "TAUBIN",
+               "--json", "o.json", "-q"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "o.json").read_text())["curvature_method"] == "Taubin approximation"
+    bad = run(["segment", chain_ply, "p.ply", "--curvature", "nonsense"], tmp_path)
+    assert bad.returncode == 2 and "quadric" in bad.stderr and not (tmp_path / "p.ply").exists()
+
+
+def _subparsers():
+    from meshlab_spectral.cli import _build_parser
+
+    parser, _ = _build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return parser, sub.choices
+
+
+def test_every_option_and_argument_has_help_and_shows_its_default():
+    parser, commands = _subparsers()
+    assert {"segment", "run", "info", "render", "batch", "benchmark", "view"} <= set(commands)
+    missing = []
+    for name, p in commands.items():
+        # ArgumentDefaultsHelpFormatter appends "(default: ...)" to every option's help.
+        if not issubclass(p.formatter_class, argparse.ArgumentDefaultsHelpFormatter):
+            missing.append(f"{name}: defaults not shown")
+        text = p.format_help()
+        for a in p._actions:
+            if isinstance(a, argparse._HelpAction) or a.help == argparse.SUPPRESS:
+                continue
+            if not a.help:
+                missing.append(f"{name} {a.dest}: no help")
+            elif a.option_strings and a.default not in (None, False, [], argparse.SUPPRESS) \
+                    and f"default: {a.default}" not in " ".join(text.split()):
+                missing.append(f"{name} {a.dest}: default {a.default!r} not in --help")
+    assert not missing, missing
+
+
+def test_help_text_as_printed_names_the_defaults(tmp_path):
+    res = run(["segment", "--help"], tmp_path)
+    assert res.returncode == 0
+    assert "(default: default)" in res.stdout and "Discrete" in res.stdout
+
+
+def test_version_names_the_package_and_its_dependencies(tmp_path):
+    import meshlab_spectral
+
+    res = run(["--version"], tmp_path)
+    assert res.returncode == 0
+    words = res.stdout.split()
+    assert "meshlab-spectral" in res.stdout and meshlab_spectral.__version__ in words
+    for dep in ("pymeshlab", "numpy", "scipy"):
+        assert dep in res.stdout
+
+
+def test_a_misspelt_native_filter_is_refused_even_when_close_to_a_real_one(tmp_path, chain_ply):
+    # "Remove Duplicate Vertice" is one letter from a real filter: the validator
+    # asks pymeshlab's own script runner, which does not know it, so nothing runs.
+    bad = tmp_path / "bad.mlx"
+    bad.write_text('<!DOCTYPE FilterScript>\n<FilterScript>\n <filter name="Remove Duplicate Vertice"/>\n'
+                   ' <filter name="Save Current Mesh">\n'
+                   '  <Param name="FileName" type="RichSaveFile" value="side.ply"/>\n </filter>\n'
+                   '</FilterScript>\n')
+    res = run(["run", bad, chain_ply, "out.ply"], tmp_path)
+    assert res.returncode == 4
+    assert "line 3: unknown filter 'Remove Duplicate Vertice'" in res.stderr
+    assert not (tmp_path / "out.ply").exists() and not (tmp_path / "side.ply").exists()
