@@ -188,6 +188,14 @@ def _curvature_arg(text):
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """Help with defaults shown and descriptions kept as written."""
 
+    def _get_help_string(self, action):
+        # Not "(default: None)" / "(default: False)", nor a second default where
+        # the help already says what happens without the option.
+        text = action.help or ""
+        if action.default is None or action.default is False or "default" in text.lower():
+            return text
+        return super()._get_help_string(action)
+
 
 def add_segment_options(p):
     """Segmentation options shared by segment, run, render, batch and benchmark."""
@@ -688,7 +696,7 @@ def cmd_view(args):
             from .views.html import write_html
 
             write_html(m.vertex_matrix(), m.face_matrix(), seg, out,
-                       title=f"{os.path.basename(args.input)}: {seg.n_segments} parts", up=up,
+                       title=os.path.basename(args.input), up=up,
                        stem=stem)
             if not args.quiet:
                 print(f"{args.input}: {seg.n_segments} parts, levels 1..{seg.n_levels} -> {out}",

@@ -162,8 +162,9 @@ def test_every_option_and_argument_has_help_and_shows_its_default():
                 continue
             if not a.help:
                 missing.append(f"{name} {a.dest}: no help")
-            elif a.option_strings and a.default not in (None, False, [], argparse.SUPPRESS) \
-                    and f"default: {a.default}" not in " ".join(text.split()):
+            elif a.option_strings and not any(a.default is x for x in (None, False, argparse.SUPPRESS)) \
+                    and a.default != [] and "default" not in a.help.lower() \
+                    and f"(default: {a.default})" not in " ".join(text.split()):
                 missing.append(f"{name} {a.dest}: default {a.default!r} not in --help")
     assert not missing, missing
 

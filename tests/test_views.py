@@ -68,6 +68,14 @@ def test_html_page_shows_the_chosen_level_at_two_slider_positions(chain_mesh, tm
         shoot(f"file://{page}#parts={k}", png, tmp_path / f"profile{k}")
         seen = [hue_pixels(png, c) for c in pal]
         assert sum(n > 500 for n in seen) == k, (k, seen)
+    # The heading names the level shown, not the result's count.
+    dom = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                          f"--user-data-dir={tmp_path / 'profile_dom'}", "--use-gl=swiftshader",
+                          "--enable-unsafe-swiftshader", "--virtual-time-budget=10000",
+                          "--dump-dom", f"file://{page}#parts=1"],
+                         capture_output=True, text=True, timeout=120).stdout
+    titles = re.findall(r'class="gtitle"[^>]*>([^<]*)<', dom)
+    assert titles == ["chain.ply: 1 part"], titles
 
 
 def test_polyscope_level_viewer_on_the_mock_backend(chain_mesh, tmp_path):

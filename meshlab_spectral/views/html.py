@@ -38,7 +38,8 @@ def figure(vertices, faces, segmentation, title=None, up="z"):
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array, the faces ``segmentation`` labels.
     segmentation : Segmentation
-    title : str, optional
+    title : str, optional, the mesh's name: the page's title reads
+        "{title}: K parts" for the level shown (the result is marked).
     up : {"x", "y", "z"}
 
     Returns
@@ -60,11 +61,18 @@ def figure(vertices, faces, segmentation, title=None, up="z"):
                      showscale=False, flatshading=True,
                      lighting=dict(ambient=0.75, diffuse=0.35, specular=0.0, fresnel=0.0),
                      hoverinfo="skip")
-    steps = [dict(method="restyle", label=str(k), args=[{"intensity": [levels[k].tolist()]}])
+    def heading(k):
+        if title is None:
+            return None
+        return f"{title}: {k} part{'s' if k > 1 else ''}" + (" (the result)" if k == chosen else "")
+
+    # "update" steps change the colours and the heading together.
+    steps = [dict(method="update", label=str(k),
+                  args=[{"intensity": [levels[k].tolist()]}, {"title.text": heading(k)}])
              for k in range(1, n_levels + 1)]
     fig = go.Figure(mesh)
     fig.update_layout(
-        title=title, margin=dict(l=0, r=0, t=40 if title else 0, b=0),
+        title=heading(chosen), margin=dict(l=0, r=0, t=40 if title else 0, b=0),
         scene=dict(aspectmode="data", xaxis_visible=False, yaxis_visible=False,
                    zaxis_visible=False,
                    camera=dict(up={"x": dict(x=1, y=0, z=0), "y": dict(x=0, y=1, z=0),
@@ -91,8 +99,8 @@ _SAVE_BUTTON = """
     var steps = gd.layout.sliders[0].steps;
     for (var i = 0; i < steps.length; i++) {
       if (steps[i].label === m[1]) {
-        Plotly.restyle(gd, steps[i].args[0]);
-        Plotly.relayout(gd, {'sliders[0].active': i});
+        Plotly.update(gd, steps[i].args[0], Object.assign({'sliders[0].active': i},
+                                                          steps[i].args[1]));
       }
     }
   }
