@@ -1,13 +1,24 @@
 """Stopping rules of the automatic mode, compared on deep hierarchies of the tuning models.
 
-An automatic run with threshold T performs exactly the splits of a deep
-automatic hierarchy (every natural cut, here down to 40 parts) whose
-statistic passes T and whose parent split was performed (Hierarchy.
-splits_at_score; tested). So one deep run per model lets every threshold of
-a rule be scored: the mean 1-RI against people and the share of models whose
-count is within 1.5x of the benchmark's k. The threshold chosen here is then
-checked on the real automatic path (``meshlab-spectral benchmark --k auto``).
-Tuning half only: the held-out models are never used to choose.
+One deep automatic run per model (no threshold, down to 40 parts) holds what
+every threshold of a rule would give, because an automatic run is a part of
+that hierarchy:
+
+- ``first`` (the default preset's ``stop_rule="first"``): the deep run's
+  splits up to, not including, the first cut whose score is above T, capped
+  at the preset's ``max_segments`` parts. This is exactly the automatic
+  result (``tests/test_segment.py::test_an_automatic_run_is_the_prefix...``).
+- ``score`` (``stop_rule="skip"``, the paper preset's rule): every split
+  whose score passes T and whose parent split was performed
+  (``Hierarchy.splits_at_score``), uncapped.
+- ``crease``: as ``score``, on the cut's mean similarity factor instead.
+
+Each threshold is scored by the mean 1-RI against people and the share of
+models whose count is within 1.5x of the benchmark's k. The statistic,
+``score = ratio * sqrt(faces of the part)``, is dimensionless; see the
+README for how it behaves under remeshing. Tuning half only: the held-out
+models are never used to choose. The chosen threshold is then checked on the
+real path (``meshlab-spectral benchmark --k auto``).
 
 Usage::
 
@@ -32,6 +43,7 @@ from meshlab_spectral.runs.pool import run_tasks  # noqa: E402
 
 RULES = {
     # name: (statistic of a split, thresholds)
+    "first": ("score", np.round(np.arange(0.06, 0.30, 0.01), 3)),
     "score": ("score", np.round(np.arange(0.06, 0.30, 0.01), 3)),
     "crease": ("crease", np.round(np.arange(0.02, 0.40, 0.02), 3)),
 }
@@ -40,6 +52,9 @@ RULES = {
 def deep_model(mid, data_dir, options):
     """Deep automatic hierarchy of one model; per rule and threshold: count and 1-RI."""
     import meshlab_spectral as mls
+    from meshlab_spectral.core.presets import PRESETS
+
+    cap = int(options.get("max_segments", PRESETS["default"]["max_segments"]))
 
     seg = mls.segment_meshset(os.path.join(data_dir, "off", f"{mid}.off"), None,
                               **{**options, "max_score": np.inf, "explore": 1.0,
@@ -50,6 +65,13 @@ def deep_model(mid, data_dir, options):
     for rule, (stat, thresholds) in RULES.items():
         rows = []
         for t in thresholds:
+            if rule == "first":
+                n = next((i for i, s in enumerate(h.splits)
+                          if s.kind != "component" and s.score > t), len(h.splits))
+                k = min(n + 1, cap)
+                labels = seg.labels_at(k)
+                rows.append((k, float(np.mean([rand_index_error(labels, r) for r in refs]))))
+                continue
             kept, alive = [], {0}
             for i, s in enumerate(h.splits):
                 value = getattr(s, stat)
