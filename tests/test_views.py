@@ -124,3 +124,26 @@ def test_render_draws_every_face_with_polyscope(chain_mesh, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.endswith(".ini")) == []
     seen = [hue_matches(png, c) for c in palette(4)]
     assert min(seen[:3]) > 500 and seen[3] < 50, seen
+
+
+def test_render_without_polyscope_draws_with_matplotlib_and_leaves_the_backend(chain_mesh, tmp_path):
+    # The fallback: an explicit Agg canvas, every segment's colour visible, and
+    # the caller's matplotlib backend and figure registry as they were.
+    matplotlib = pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    import meshlab_spectral as mls
+    from meshlab_spectral.meshlab.filter import palette
+    from meshlab_spectral.views.render import render_views
+
+    ms = mls.load_meshset(str(chain_mesh))
+    m = ms.current_mesh()
+    seg = mls.segment_meshset(ms, 3)
+    before = matplotlib.get_backend(), plt.get_fignums()
+    png = tmp_path / "r.png"
+    how = render_views(m.vertex_matrix(), m.face_matrix(), palette(3)[seg.labels], str(png),
+                       title="chain", backend="matplotlib")
+    assert how == "matplotlib"
+    assert (matplotlib.get_backend(), plt.get_fignums()) == before
+    seen = [hue_matches(png, c) for c in palette(4)]
+    assert min(seen[:3]) > 200 and seen[3] < 50, seen
