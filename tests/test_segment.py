@@ -405,3 +405,31 @@ def test_an_automatic_run_is_the_prefix_of_a_deep_run_up_to_the_first_unnatural_
         expected = min(n + 1, cap)
         assert auto.n_segments == expected, (t, cap)
         assert np.array_equal(auto.labels, deep.labels_at(expected)), (t, cap)
+
+
+def test_a_dumbbell_with_one_bulb_meshed_16x_finer_is_cut_at_the_same_neck():
+    # The same surface, one half refined twice by midpoint subdivision (16x the
+    # faces there): the cut into 2 and 3 parts must not move with the density.
+    from scipy.spatial import cKDTree
+
+    from meshlab_spectral.evaluation import rand_index_error
+
+    v, f, _ = synthetic.sphere_chain(2, n_rings=30, n_around=20)   # along z, neck at z = 0
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, f))
+    ms.compute_selection_by_condition_per_face(condselect="z0 > 0 && z1 > 0 && z2 > 0")
+    ms.meshing_surface_subdivision_midpoint(iterations=2, threshold=pymeshlab.PercentageValue(0.0),
+                                            selected=True)
+    m = ms.current_mesh()
+    v2, f2 = m.vertex_matrix(), m.face_matrix()
+    assert len(f2) > 6 * len(f)
+    z1, z2 = face_centers(v, f)[:, 2], face_centers(v2, f2)[:, 2]
+    _, near = cKDTree(face_centers(v, f)).query(face_centers(v2, f2))
+    for k in (2, 3):
+        a = ms_.segment(v, f, *principal_curvatures(v, f), n_segments=k)
+        b = ms_.segment(v2, f2, *principal_curvatures(v2, f2), n_segments=k)
+        assert rand_index_error(a.labels[near], b.labels) < 0.03, k
+        if k == 2:  # the bulbs are the two parts on both meshes
+            for lab, z in ((a.labels, z1), (b.labels, z2)):
+                assert len(set(lab[z < -0.3])) == 1 and len(set(lab[z > 0.3])) == 1
+                assert lab[z < -0.3][0] != lab[z > 0.3][0]
