@@ -433,3 +433,9 @@ def test_a_dumbbell_with_one_bulb_meshed_16x_finer_is_cut_at_the_same_neck():
             for lab, z in ((a.labels, z1), (b.labels, z2)):
                 assert len(set(lab[z < -0.3])) == 1 and len(set(lab[z > 0.3])) == 1
                 assert lab[z < -0.3][0] != lab[z > 0.3][0]
+    # The paper's recipe is not density-independent (and stays so): it splits the
+    # part with the most faces next, which at 3 parts is the finely meshed bulb.
+    a = ms_.segment(v, f, *principal_curvatures(v, f), n_segments=3, preset="paper")
+    b = ms_.segment(v2, f2, *principal_curvatures(v2, f2), n_segments=3, preset="paper")
+    assert rand_index_error(a.labels[near], b.labels) > 0.3
+    assert len(set(b.labels[z2 > 0.3])) == 2 and len(set(b.labels[z2 < -0.3])) == 1
