@@ -8,7 +8,7 @@ Usage::
 ``--data`` is a folder of meshes or a tar(.xz) of one (unpacked into
 ``OUT/.data``). There is no ground truth: the table gives counts, times and
 the defects handled; the pictures are for judging by eye. The fandisk (a CAD
-part) is also run with ``--preset cad``. The meshes are not committed.
+part) and the cow (a coarse organic mesh) are also run with ``--preset cad``. The meshes are not committed.
 """
 
 import argparse
@@ -47,7 +47,8 @@ def mesh_files(data, cache):
 
 def runs_for(stem):
     out = [("auto", "default", None), ("k8", "default", 8)]
-    if stem == "fandisk":
+    # The cad preset where it helps (a CAD part) and where it hurts (a coarse organic mesh).
+    if stem in ("fandisk", "cow"):
         out += [("auto_cad", "cad", None), ("k8_cad", "cad", 8)]
     return out
 
