@@ -64,3 +64,58 @@ def test_dihedral_sign_convex_and_concave():
     ridge = dg.dihedral_angles(v_ridge, f, adj)[0]
     assert valley < 0 < ridge
     assert abs(valley) == pytest.approx(abs(ridge))
+
+
+def _folded_strip(n=4, m=5, width=2.0):
+    """A flat 2 x width strip folded 90 degrees along x = 1 (the fold line is
+    ``width`` long, and no triangle has two edges on it)."""
+    x = np.linspace(0.0, 2.0, 2 * n + 1)
+    y = np.linspace(0.0, width, m + 1)
+    xx, yy = (g.ravel() for g in np.meshgrid(x, y, indexing="ij"))
+    up = xx > 1.0
+    v = np.stack([np.where(up, 1.0, xx), yy, np.where(up, xx - 1.0, 0.0)], 1)
+    idx = np.arange(xx.size).reshape(2 * n + 1, m + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return v, np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+def test_sharp_creases_keep_only_lines_at_least_min_length_long():
+    v, f = _folded_strip(width=2.0)
+    links = dg.manifold_links(v, dg.face_adjacency(f))
+    c = v[f].mean(axis=1)
+    on_fold = (c[links.pairs[:, 0], 0] < 1.0) != (c[links.pairs[:, 1], 0] < 1.0)
+    assert on_fold.sum() == 5                       # m = 5 edges along the fold
+    every = dg.sharp_creases(v, f, links, np.radians(45.0))
+    np.testing.assert_array_equal(every, on_fold)
+    # The fold is one line of length 2.0 (hand-computed: the strip's width).
+    np.testing.assert_array_equal(dg.sharp_creases(v, f, links, np.radians(45.0), min_length=1.99), on_fold)
+    assert not dg.sharp_creases(v, f, links, np.radians(45.0), min_length=2.01).any()
+    # A 90-degree fold is not sharp at 95 degrees.
+    assert not dg.sharp_creases(v, f, links, np.radians(95.0)).any()
+
+
+@pytest.mark.parametrize("n", [1, 2, 6])
+def test_sharp_lines_of_a_box_are_its_twelve_edges_joined_at_the_corners(n):
+    v, f = synthetic.box((1.0, 2.0, 3.0), n=n)
+    links = dg.manifold_links(v, dg.face_adjacency(f))
+    nrm = dg.face_normals(v, f)
+    across = (nrm[links.pairs[:, 0]] * nrm[links.pairs[:, 1]]).sum(axis=1) < 0.5
+    assert across.sum() == 12 * n
+    # Every link across an edge of the box is sharp, even at the corners, where a
+    # triangle has two sharp edges (the other bends 0), and nothing else is.
+    sharp = dg.sharp_creases(v, f, links, np.radians(45.0))
+    np.testing.assert_array_equal(sharp, across)
+    # One network: 4 * (1 + 2 + 3) = 24 long.
+    np.testing.assert_array_equal(dg.sharp_creases(v, f, links, np.radians(45.0), min_length=23.99), across)
+    assert not dg.sharp_creases(v, f, links, np.radians(45.0), min_length=24.01).any()
+
+
+def test_a_coarse_curve_is_not_a_sharp_crease():
+    # A coarsely sampled sphere: some edges bend more than 25 degrees, but each
+    # has a neighbour bent less than that and more than a third as much.
+    v, f = synthetic.uv_sphere(1.0, 6, 12)
+    links = dg.manifold_links(v, dg.face_adjacency(f))
+    theta = np.degrees(np.abs(dg.dihedral_angles(v, f, links)))
+    assert (theta > 25.0).sum() > 20 and theta.max() < 45.0
+    assert not dg.sharp_creases(v, f, links, np.radians(25.0)).any()
+    assert not dg.sharp_creases(v, f, links, np.radians(45.0)).any()

@@ -439,3 +439,26 @@ def test_a_dumbbell_with_one_bulb_meshed_16x_finer_is_cut_at_the_same_neck():
     b = ms_.segment(v2, f2, *principal_curvatures(v2, f2), n_segments=3, preset="paper")
     assert rand_index_error(a.labels[near], b.labels) > 0.3
     assert len(set(b.labels[z2 > 0.3])) == 2 and len(set(b.labels[z2 < -0.3])) == 1
+
+
+@pytest.mark.parametrize("n", [4, 9, 16])
+def test_a_box_comes_out_as_its_six_sides_at_any_tessellation(n):
+    # CAD-like shapes: flat sides meeting at sharp edges are the parts people
+    # draw. A 1 x 2 x 3 box (its sides meshed at different densities, as the
+    # grid is n x n on each) gets its six sides with the cad preset,
+    # automatically and at k = 6.
+    from meshlab_spectral.core.dual_graph import face_normals
+
+    v, f = synthetic.box((1.0, 2.0, 3.0), n)
+    nrm = face_normals(v, f)
+    side = np.argmax(np.abs(nrm), axis=1) * 2 + (nrm.max(axis=1) > 0.5)
+    assert len(set(side)) == 6
+    k1, k2 = principal_curvatures(v, f)
+    for k in (None, 6):
+        seg = ms_.segment(v, f, k1, k2, n_segments=k, preset="cad")
+        assert seg.n_segments == 6, (n, k)
+        for lab in range(6):
+            assert len(set(side[seg.labels == lab])) == 1, (n, k, lab)
+    # The default has no sharp lines and does not find the sides automatically
+    # (a box has no concave crease and no hyperbolic region to mark its edges).
+    assert ms_.segment(v, f, k1, k2).n_segments < 6

@@ -324,7 +324,8 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
-                 normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0):
+                 normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
+                 sharp_line=0.0):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -348,10 +349,14 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         depends on the triangle count), e.g. the average radius instead.
     sharp_angle : float, degrees; a manifold edge whose dihedral angle
         (convex or concave) is at least this while every other edge of its two
-        faces bends less than a third as much is a sharp crease (CAD-like
-        geometry: smooth or flat patches meeting at an edge; a coarsely
-        sampled curve bends its neighbouring edges alike), and its weight is
-        multiplied by ``sharp_weight``. 0 switches it off.
+        faces that bends less than this bends less than a third as much is a
+        sharp crease (CAD-like geometry: smooth or flat patches meeting at an
+        edge, two such edges at a corner; a coarsely sampled curve bends its
+        neighbouring edges alike), and its weight is multiplied by
+        ``sharp_weight``. 0 switches it off.
+    sharp_line : float, same units as the vertices; only creases on a line of
+        sharp edges at least this long count (a CAD feature line; the isolated
+        bent edges of a coarse organic mesh do not). 0: every sharp edge.
 
     Returns
     -------
@@ -367,7 +372,8 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         scale = np.where(theta < 0, concavity, convexity)
         w = w * np.exp(-scale * np.abs(theta) / np.pi)
     if sharp_angle:
-        sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals)
+        sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals,
+                              min_length=sharp_line)
         w = np.where(sharp, w * sharp_weight, w)
     # A speck is held by its nearest component whatever the geometry between them.
     w = np.where(links.kind == SPECK, 1.0, w)
@@ -380,9 +386,12 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     return np.maximum(w, 1e-12)
 
 
-def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None):
+def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, min_length=0.0):
     """Manifold edges that are sharp creases: bent at least ``min_angle`` (radians,
-    either sign) and ``ratio`` times more than any other edge of their two faces.
+    either sign) and ``ratio`` times more than any other edge of their two faces
+    that is bent less than ``min_angle`` (two creases may meet at a corner),
+    and, if ``min_length`` > 0, on a line of such edges (joined at shared vertices)
+    at least ``min_length`` long (same units as the vertices).
 
     Returns
     -------
@@ -390,27 +399,55 @@ def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None):
     """
     theta = np.abs(dihedral_angles(vertices, faces, links, normals=normals))
     edge = links.kind == EDGE
-    theta_e = np.where(edge, theta, 0.0)
-    n = links.pairs.shape[0]
-    ends = np.concatenate([links.pairs[:, 0], links.pairs[:, 1]])
-    vals = np.concatenate([theta_e, theta_e])
-    link = np.concatenate([np.arange(n), np.arange(n)])
-    order = np.lexsort((-vals, ends))
-    e, v = ends[order], vals[order]
+    # For each face, the most bent of its other edges that are not sharp
+    # candidates themselves (bent less than min_angle): every edge of a coarsely
+    # sampled curve bends alike, while a box corner's triangle has two sharp
+    # edges meeting and one flat one.
+    ids = np.flatnonzero(edge)
+    ends = np.concatenate([links.pairs[ids, 0], links.pairs[ids, 1]])
+    vals = np.concatenate([theta[ids], theta[ids]])
+    link = np.concatenate([ids, ids])
+    soft = np.where(vals < min_angle, vals, 0.0)
+    face_max = np.zeros(len(faces))
+    np.maximum.at(face_max, ends, soft)
+    # The face's largest soft bend, unless that is this very edge: then the next one.
+    order = np.lexsort((-soft, ends))
+    e, sv, lk = ends[order], soft[order], link[order]
     first = np.ones(order.size, bool)
     first[1:] = e[1:] != e[:-1]
     start = np.flatnonzero(first)
     count = np.diff(np.append(start, order.size))
     group = np.repeat(np.arange(start.size), count)
-    top = v[start][group]
-    second = np.where(count > 1, v[np.minimum(start + 1, order.size - 1)], 0.0)[group]
-    # The largest bend of the face's other edges.
-    is_top = np.zeros(order.size, bool)
-    is_top[start] = True
-    others = np.where(is_top, second, top)
-    other = np.zeros(n)
-    np.maximum.at(other, link[order], others)
-    return edge & (theta >= min_angle) & (theta >= ratio * other)
+    second = np.where(count > 1, sv[np.minimum(start + 1, order.size - 1)], 0.0)[group]
+    others = np.where(first, second, face_max[e])
+    other = np.zeros(links.pairs.shape[0])
+    np.maximum.at(other, lk, others)
+    sharp = edge & (theta >= min_angle) & (theta >= ratio * other)
+    if min_length > 0 and sharp.any():
+        sharp &= _crease_line_length(faces, links, sharp, vertices) >= min_length
+    return sharp
+
+
+def _crease_line_length(faces, links, sharp, vertices):
+    """For each link, the total length of the line of ``sharp`` edges it is on
+    (edges joined where they share a mesh vertex); 0 off the line."""
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces)
+    idx = np.flatnonzero(sharp)
+    fp, fq = f[links.pairs[idx, 0]], f[links.pairs[idx, 1]]
+    shared = (fp[:, :, None] == fq[:, None, :]).any(axis=2)        # (m, 3)
+    ok = shared.sum(axis=1) == 2
+    idx, fp, shared = idx[ok], fp[ok], shared[ok]
+    ends = fp[shared].reshape(-1, 2)
+    n_v = len(vertices)
+    g = sp.coo_matrix((np.ones(len(ends)), (ends[:, 0], ends[:, 1])), shape=(n_v, n_v))
+    _, comp = connected_components(g, directed=False)
+    line = comp[ends[:, 0]]
+    total = np.bincount(line, weights=links.lengths[idx], minlength=comp.max() + 1)
+    out = np.zeros(links.pairs.shape[0])
+    out[idx] = total[line]
+    return out
 
 
 def similarity_matrix(adjacency: FaceAdjacency, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:

@@ -26,8 +26,9 @@ OPTION_DOCS = {
     "band_weight": "similarity of a pair in the band (the paper's 0.1)",
     "concavity": "strength of the dihedral-angle factor on concave edges (0 = off)",
     "convexity": "strength of the dihedral-angle factor on convex edges (0 = off)",
-    "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces, is a sharp CAD crease (0 = off)",
+    "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces that are bent less, is a sharp CAD crease (0 = off)",
     "sharp_weight": "factor on the similarity of a sharp CAD crease",
+    "sharp_line": "a sharp crease counts only on a line of sharp edges at least this long, in average radii of the surface (0 = every sharp edge)",
     "edge_length": "weight pairs by the shared edge's length",
     "volume": "what a part weighs: degree (weighted degree, the paper) | area (surface area: embedding mass, sweep volume, minimum part, scores; cut lengths in average radii)",
     "balance": "exponent p of cut / (min vol^p * total^(1-p)); 1 = normalized Cheeger ratio",
@@ -65,6 +66,7 @@ _PRESETS = {
         convexity=0.0,
         sharp_angle=0.0,
         sharp_weight=1.0,
+        sharp_line=0.0,
         edge_length=False,
         volume="degree",
         balance=1.0,
@@ -143,9 +145,14 @@ _PRESETS["default"] = dict(
 )
 
 #: CAD-like parts (planes and smooth patches meeting at sharp edges, e.g. the
-#: fandisk): the default plus sharp creases as boundaries. Not the default: on
-#: coarse organic meshes (the cow) isolated edges pass the sharpness test too.
-_PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01)
+#: fandisk): the default plus sharp feature lines as boundaries. An edge bent at
+#: least 45 degrees and 3x more than the other, non-sharp edges of its faces, on
+#: a line of such edges at least 2 average radii long, keeps 1 % of its
+#: similarity. The line length keeps out the isolated bent edges of coarse
+#: organic meshes (the cow's longest line is 0.8 radii, the fandisk's network
+#: 35). Not the default: on the benchmark's mechanical parts people do not cut
+#: along every feature line (README "Defects and components").
+_PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01, sharp_line=2.0)
 
 #: Read-only: a preset's values never change at run time (``paper`` never
 #: changes at all); pass options to override them.
@@ -216,6 +223,7 @@ _CHECKS = {
     "convexity": _number(),
     "sharp_angle": _number(0, 180),
     "sharp_weight": _number(0, 1, lo_open=True),
+    "sharp_line": _number(0, 1000),
     "edge_length": _flag,
     "volume": _choice("degree", "area"),
     "balance": _number(0, 1, lo_open=True),

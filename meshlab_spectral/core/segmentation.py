@@ -352,7 +352,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
                         edge_length=params["edge_length"], length_unit=unit,
-                        sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"])
+                        sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
+                        sharp_line=params["sharp_line"] * scale)
     a = dg.similarity_matrix(links, w, n_faces)
     # The plain length of every link, in the weights' unit: each split's cut
     # length and crease strength (the mean similarity factor along the cut).

@@ -2,7 +2,8 @@
 
 Used by the tests, the examples and the scaling benchmark: surfaces of
 revolution (spheres joined by thin necks), tori with their analytic
-principal curvatures, and a height-field saddle.
+principal curvatures, a height-field saddle and a box (flat sides meeting at
+sharp edges, the simplest CAD-like shape).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["revolution_mesh", "uv_sphere", "torus", "torus_curvatures", "sphere_chain",
-           "saddle_patch"]
+           "saddle_patch", "box"]
 
 
 def revolution_mesh(radius, z_min, z_max, n_rings=64, n_around=48):
@@ -147,3 +148,37 @@ def saddle_patch(n=41, extent=1.0):
     b = a + n
     faces = np.concatenate([np.stack([a, b, b + 1], 1), np.stack([a, b + 1, a + 1], 1)])
     return verts, faces.astype(np.int64)
+
+
+def box(size=(1.0, 1.0, 1.0), n=8):
+    """Closed box ``[0, size[0]] x [0, size[1]] x [0, size[2]]``, outward faces.
+
+    Each side is an ``n x n`` grid of rectangles cut into two triangles; the
+    sides share their border vertices (welded).
+
+    Returns
+    -------
+    vertices : (6 n**2 + 2, 3) float array
+    faces : (12 n**2, 3) int array
+    """
+    size = np.asarray(size, np.float64)
+    t = np.linspace(0.0, 1.0, n + 1)
+    uu, ww = (g.ravel() for g in np.meshgrid(t, t, indexing="ij"))
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = (idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(),
+                  idx[:-1, 1:].ravel())
+    grid_faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    verts, faces = [], []
+    for axis in range(3):
+        u, w = [x for x in range(3) if x != axis]
+        for side in (0.0, 1.0):
+            g = np.zeros((uu.size, 3))
+            g[:, axis], g[:, u], g[:, w] = side, uu, ww
+            # (u, w, axis) is right-handed for axis 0 and 2, left-handed for 1.
+            outward = (side == 1.0) != (axis == 1)
+            faces.append((grid_faces if outward else grid_faces[:, ::-1]) + len(verts) * uu.size)
+            verts.append(g)
+    v = np.concatenate(verts) * size
+    key = np.round(np.concatenate(verts) * 2 * n).astype(np.int64)  # grid coordinates
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return v[first], inverse.ravel()[np.concatenate(faces)].astype(np.int64)
