@@ -112,7 +112,8 @@ def run_one(path, k, preset):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--psb", default=os.path.join(ROOT, "..", "shared", "psb", "psb-dev.tar.xz"))
+    p.add_argument("--psb", default=os.path.join(ROOT, "..", "shared", "psb", "psb-dev.tar.xz"),
+                   help="the benchmark archive (default: ../shared/psb/psb-dev.tar.xz beside the checkout)")
     p.add_argument("--model", default="1")
     p.add_argument("--sizes", default="10000,50000,200000,1000000,2000000")
     p.add_argument("--runs", type=int, default=3)
@@ -120,6 +121,9 @@ def main():
     p.add_argument("--preset", default="default")
     p.add_argument("--out", default=os.path.join(HERE, "results", "scaling"))
     a = p.parse_args()
+    if not os.path.isfile(a.psb):
+        sys.exit(f"--psb {a.psb}: no such file; pass the Princeton Segmentation Benchmark archive "
+                 "(../shared/psb/psb-dev.tar.xz from the project root)")
     sizes = [int(s) for s in a.sizes.split(",")]
     os.makedirs(a.out, exist_ok=True)
     rows = []
