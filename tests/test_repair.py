@@ -1,0 +1,95 @@
+"""The working copy (core.repair): orientation and welding, checked against the
+flips and seams the tests make themselves (no pymeshlab)."""
+
+import numpy as np
+
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.core.dual_graph import face_adjacency, face_normals
+from meshlab_spectral.core.repair import prepare_mesh
+
+
+def _sphere():
+    v, f = synthetic.uv_sphere(1.0, 12, 16)
+    assert face_adjacency(f).boundary_edges.size == 0      # closed, welded
+    return v, f
+
+
+def _outward(v, f):
+    return (face_normals(v, f) * v[f].mean(axis=1)).sum(axis=1) > 0
+
+
+def test_randomly_flipped_faces_are_flipped_back_and_reported():
+    v, f = _sphere()
+    assert _outward(v, f).all()
+    rng = np.random.default_rng(3)
+    flip = rng.random(len(f)) < 0.3
+    bad = np.where(flip[:, None], f[:, ::-1], f)
+    prep = prepare_mesh(v, bad)
+    assert _outward(prep.vertices, prep.faces).all()
+    # Exactly the faces the test flipped were reversed (the oracle is the test's own flip).
+    np.testing.assert_array_equal(prep.flipped, flip[prep.input_face])
+    assert any(f"{int(flip.sum())} faces flipped" in n for n in prep.notes)
+    assert not any("cannot be oriented" in n for n in prep.notes)
+
+
+def test_an_inside_out_closed_mesh_is_turned_outward():
+    v, f = _sphere()
+    prep = prepare_mesh(v, f[:, ::-1])
+    assert prep.flipped.all() and _outward(prep.vertices, prep.faces).all()
+    assert any("1 closed component(s) were inside out" in n for n in prep.notes)
+
+
+def test_a_moebius_strip_is_reported_as_not_orientable():
+    n = 24
+    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    centre = np.stack([np.cos(t), np.sin(t), np.zeros(n)], 1)
+    axis = np.stack([np.cos(t / 2) * np.cos(t), np.cos(t / 2) * np.sin(t), np.sin(t / 2)], 1)
+    v = np.concatenate([centre - 0.3 * axis, centre + 0.3 * axis])   # i: inner, n + i: outer
+    faces = []
+    for i in range(n):
+        j = (i + 1) % n
+        a, b = i, n + i
+        c, d = (j, n + j) if j else (n + j, j)  # the half twist swaps the sides at the seam
+        faces += [(a, c, b), (b, c, d)]
+    prep = prepare_mesh(v, np.array(faces))
+    assert any("cannot be oriented consistently" in note for note in prep.notes)
+
+
+def _hemispheres(v, f, offset):
+    """The sphere cut at z = 0 into two hemispheres whose seam vertices are
+    written twice, the copies moved by ``offset`` (an unwelded seam)."""
+    c = v[f].mean(axis=1)
+    top = c[:, 2] > 0
+    seam = np.unique(f[top][np.isin(f[top], f[~top])])
+    copy = np.arange(len(v))
+    copy[seam] = len(v) + np.arange(seam.size)
+    v2 = np.concatenate([v, v[seam] + offset])
+    f2 = np.where(top[:, None], copy[f], f)
+    return v2, f2, seam.size
+
+
+def test_an_unwelded_seam_is_welded_exactly_and_within_the_tolerance():
+    v, f = _sphere()
+    for offset, exact in ((0.0, True), (1e-9, False)):
+        v2, f2, n_seam = _hemispheres(v, f, offset)
+        assert face_adjacency(f2).boundary_edges.size > 0  # two open hemispheres
+        prep = prepare_mesh(v2, f2)
+        assert face_adjacency(prep.faces).boundary_edges.size == 0, offset
+        assert prep.defects["welded"] == n_seam
+        note = next(n for n in prep.notes if "welded" in n)
+        assert (f"{n_seam} exact duplicates" in note) == exact
+        assert ("boundary vertices within" in note) == (not exact)
+
+
+def test_a_gap_wider_than_the_tolerance_stays_open():
+    v, f = _sphere()
+    v2, f2, _ = _hemispheres(v, f, 1e-3)        # 1e-3 of a ~3.5 diagonal >> 1e-7
+    prep = prepare_mesh(v2, f2)
+    assert prep.defects["welded"] == 0
+    assert face_adjacency(prep.faces).boundary_edges.size > 0
+    assert not any("welded" in n for n in prep.notes)
+    # weld_tolerance=0: exact duplicates are still welded, the 1e-9 seam is not.
+    for offset, closed in ((0.0, True), (1e-9, False)):
+        v3, f3, _ = _hemispheres(v, f, offset)
+        prep = prepare_mesh(v3, f3, weld_tolerance=0.0)
+        assert (face_adjacency(prep.faces).boundary_edges.size == 0) == closed, offset
