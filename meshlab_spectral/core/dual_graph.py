@@ -180,11 +180,14 @@ class FaceLinks:
     kind : (n_links,) int8 array: EDGE (a manifold edge), FAN (two faces around
         a non-manifold edge), NEAR (faces of two components within reach of
         each other), SPECK (a small component held by its nearest neighbour).
+    edges : (n_links, 2) int64 array, the vertices of the shared edge of EDGE
+        links (``FaceAdjacency.edges``), -1 for the other kinds.
     """
 
     pairs: np.ndarray
     lengths: np.ndarray
     kind: np.ndarray
+    edges: np.ndarray | None = None
 
 
 def manifold_links(vertices, adjacency):
@@ -192,7 +195,8 @@ def manifold_links(vertices, adjacency):
     v = np.asarray(vertices, np.float64)
     e = adjacency.edges
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) if e.size else np.zeros(0)
-    return FaceLinks(adjacency.pairs, length, np.zeros(adjacency.pairs.shape[0], np.int8))
+    return FaceLinks(adjacency.pairs, length, np.zeros(adjacency.pairs.shape[0], np.int8),
+                     np.asarray(e, np.int64).reshape(-1, 2))
 
 
 def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fraction=0.01,
@@ -256,7 +260,9 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
                 kinds.append(np.full(idx.size, kind, np.int8))
     p = np.concatenate(pairs).astype(np.int64)
     p.sort(axis=1)
-    return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds))
+    edges = np.full((p.shape[0], 2), -1, np.int64)
+    edges[:base.edges.shape[0]] = base.edges
+    return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds), edges)
 
 
 def _cross_component_nearest(centers, comp, n_comp, exact_limit=50_000_000):
@@ -367,13 +373,14 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         w = np.ones(links.pairs.shape[0])
     else:
         w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
+    theta = None
     if concavity or convexity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
         scale = np.where(theta < 0, concavity, convexity)
         w = w * np.exp(-scale * np.abs(theta) / np.pi)
     if sharp_angle:
         sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals,
-                              min_length=sharp_line)
+                              min_length=sharp_line, theta=theta)
         w = np.where(sharp, w * sharp_weight, w)
     # A speck is held by its nearest component whatever the geometry between them.
     w = np.where(links.kind == SPECK, 1.0, w)
@@ -386,18 +393,22 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     return np.maximum(w, 1e-12)
 
 
-def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, min_length=0.0):
+def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, min_length=0.0,
+                  theta=None):
     """Manifold edges that are sharp creases: bent at least ``min_angle`` (radians,
     either sign) and ``ratio`` times more than any other edge of their two faces
     that is bent less than ``min_angle`` (two creases may meet at a corner),
     and, if ``min_length`` > 0, on a line of such edges (joined at shared vertices)
-    at least ``min_length`` long (same units as the vertices).
+    at least ``min_length`` long (same units as the vertices). ``theta``: the
+    links' :func:`dihedral_angles` when the caller has them already.
 
     Returns
     -------
     (n_links,) bool array.
     """
-    theta = np.abs(dihedral_angles(vertices, faces, links, normals=normals))
+    if theta is None:
+        theta = dihedral_angles(vertices, faces, links, normals=normals)
+    theta = np.abs(theta)
     edge = links.kind == EDGE
     # For each face, the most bent of its other edges that are not sharp
     # candidates themselves (bent less than min_angle): every edge of a coarsely
@@ -424,24 +435,19 @@ def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, mi
     np.maximum.at(other, lk, others)
     sharp = edge & (theta >= min_angle) & (theta >= ratio * other)
     if min_length > 0 and sharp.any():
-        sharp &= _crease_line_length(faces, links, sharp, vertices) >= min_length
+        sharp &= _crease_line_length(links, sharp, len(vertices)) >= min_length
     return sharp
 
 
-def _crease_line_length(faces, links, sharp, vertices):
-    """For each link, the total length of the line of ``sharp`` edges it is on
-    (edges joined where they share a mesh vertex); 0 off the line."""
+def _crease_line_length(links, sharp, n_vertices):
+    """For each link, the total length of the line of ``sharp`` (EDGE) links it is
+    on (their edges joined where they share a mesh vertex); 0 off the line."""
     from scipy.sparse.csgraph import connected_components
 
-    f = np.asarray(faces)
     idx = np.flatnonzero(sharp)
-    fp, fq = f[links.pairs[idx, 0]], f[links.pairs[idx, 1]]
-    shared = (fp[:, :, None] == fq[:, None, :]).any(axis=2)        # (m, 3)
-    ok = shared.sum(axis=1) == 2
-    idx, fp, shared = idx[ok], fp[ok], shared[ok]
-    ends = fp[shared].reshape(-1, 2)
-    n_v = len(vertices)
-    g = sp.coo_matrix((np.ones(len(ends)), (ends[:, 0], ends[:, 1])), shape=(n_v, n_v))
+    ends = links.edges[idx]
+    g = sp.coo_matrix((np.ones(len(ends)), (ends[:, 0], ends[:, 1])),
+                      shape=(n_vertices, n_vertices))
     _, comp = connected_components(g, directed=False)
     line = comp[ends[:, 0]]
     total = np.bincount(line, weights=links.lengths[idx], minlength=comp.max() + 1)
