@@ -104,6 +104,33 @@ def test_pool_workers_get_one_thread_and_the_caller_environment_is_restored(monk
     assert os.environ["OMP_NUM_THREADS"] == "3"
 
 
+def test_pool_runs_a_function_of_the_script_without_touching_the_callers_modules(tmp_path):
+    # A function defined in the script being run (its __main__) is imported from
+    # the script's file in the worker; the caller's process neither runs the
+    # script's top level a second time nor gets it in sys.modules.
+    mark = tmp_path / "imports.txt"
+    script = tmp_path / "my_pool_script.py"
+    script.write_text(
+        "import os, sys\n"
+        "with open(os.environ['MARK'], 'a') as fh:\n"
+        "    fh.write(f'{os.getpid()}\\n')\n"
+        "from meshlab_spectral.runs.pool import run_tasks\n"
+        "def double(x):\n"
+        "    return 2 * x\n"
+        "if __name__ == '__main__':\n"
+        "    res = run_tasks(double, [(i, (i,), {}) for i in range(3)], jobs=1)\n"
+        "    print(sorted(r.value for r in res), 'my_pool_script' in sys.modules)\n")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env=dict(os.environ, MARK=str(mark)))
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert out.split() == ["[0,", "2,", "4]", "False"]
+    pids = mark.read_text().split()
+    assert pids.count(str(proc.pid)) == 1        # the caller ran its top level once
+    assert len(pids) == 2                        # and the one worker once
+
+
 def test_run_choice_script_medoid_and_oracle(tmp_path):
     """benchmarks/run_choice.py: the medoid is the run closest to the others, the oracle the best."""
     import json

@@ -117,29 +117,42 @@ class _Slot:
 
 
 def _importable(func):
-    """``func``, importable by name in a worker.
+    """``func``, in a form a worker can unpickle.
 
     A function of the script being run lives in ``__main__``, which a worker
-    cannot import; it is re-imported from the script's file under the file's
-    name (the script's ``if __name__ == "__main__"`` part does not run).
+    cannot import: it is sent as a :class:`_ScriptFunction` (the script's file
+    and the function's name), which the worker imports from the file. Nothing
+    is imported or run in the caller's process for it.
     """
     if getattr(func, "__module__", None) != "__main__":
         return func
-    main = sys.modules["__main__"]
-    path = getattr(main, "__file__", None)
+    path = getattr(sys.modules["__main__"], "__file__", None)
     if not path:
         raise ValueError(f"{func.__name__} is defined in an interactive __main__: move it into "
                          "a module the workers can import")
-    import importlib.util
+    return _ScriptFunction(os.path.abspath(path), func.__name__)
 
-    name = os.path.splitext(os.path.basename(path))[0]
-    module = sys.modules.get(name)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return getattr(module, func.__name__)
+
+@dataclass(frozen=True)
+class _ScriptFunction:
+    """A function of a script, called in a worker: the script is imported there
+    from its file under the file's name (its ``if __name__ == "__main__"`` part
+    does not run), once per worker."""
+
+    path: str
+    name: str
+
+    def __call__(self, *args, **kwargs):
+        import importlib.util
+
+        module_name = os.path.splitext(os.path.basename(self.path))[0]
+        module = sys.modules.get(module_name)
+        if module is None or getattr(module, "__file__", None) != self.path:
+            spec = importlib.util.spec_from_file_location(module_name, self.path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[module_name] = module
+            spec.loader.exec_module(module)
+        return getattr(module, self.name)(*args, **kwargs)
 
 
 def worker_env():
@@ -158,8 +171,8 @@ def run_tasks(func, tasks, jobs=None, *, timeout=None, memory_limit_mb=None, on_
     :mod:`.worker`), not multiprocessing children: the caller's ``__main__`` is
     never re-executed, so this works from scripts without a ``__main__``
     guard, notebooks and standard input. A function defined in the script
-    being run is imported from the script's file by name. The caller's
-    environment is not changed.
+    being run is imported from the script's file by name, in the workers
+    only. The caller's environment and ``sys.modules`` are not changed.
 
     Parameters
     ----------
