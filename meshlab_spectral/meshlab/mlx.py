@@ -35,6 +35,7 @@ output file's folder).
 from __future__ import annotations
 
 import difflib
+import functools
 import keyword
 import os
 import re
@@ -209,8 +210,12 @@ except Exception as exc:
 """
 
 
+@functools.lru_cache(maxsize=None)
 def _pymeshlab_knows(gui_name, timeout=30.0):
     """Whether pymeshlab's script runner finds a filter of this GUI name.
+
+    Asked once per name and process (a property of the installed pymeshlab): a
+    script using the same filter twice, or loaded again, costs no second probe.
 
     Asked in a fresh interpreter: the filter is run once with its defaults on
     a tetrahedron there (an unknown name fails before anything runs, with
