@@ -129,3 +129,45 @@ def test_a_failed_load_leaves_the_working_directory_alone(tmp_path, monkeypatch)
     with pytest.raises(MeshError):
         load_mesh_file(str(bad))
     assert os.getcwd() == str(tmp_path)
+
+
+def _write_tristrips_ply(path, vertices, strips, binary):
+    """A PLY whose triangles are an ``element tristrips`` (as in the igea scan),
+    written with plyfile (a second, independent writer)."""
+    plyfile = pytest.importorskip("plyfile")
+    vert = np.array([tuple(p) for p in vertices], dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+    ts = np.empty(len(strips), dtype=[("vertex_indices", "O")])
+    ts["vertex_indices"] = [np.asarray(s, np.int32) for s in strips]
+    elements = [plyfile.PlyElement.describe(vert, "vertex"),
+                plyfile.PlyElement.describe(ts, "tristrips", len_types={"vertex_indices": "i4"},
+                                            val_types={"vertex_indices": "i4"})]
+    plyfile.PlyData(elements, text=not binary).write(str(path))
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_triangle_strips_are_read_as_pymeshlab_reads_them(tmp_path, binary):
+    # A 6x5 grid as two strips per row pair with a -1 restart and a degenerate
+    # join; pymeshlab's own reader is the oracle for the unrolled triangles.
+    nx, ny = 6, 5
+    v = np.array([[x, y, 0.1 * x * y] for y in range(ny) for x in range(nx)], float)
+    strips = []
+    for y in range(0, ny - 1, 2):
+        s = []
+        for x in range(nx):
+            s += [y * nx + x, (y + 1) * nx + x]
+        if y + 2 < ny:
+            s += [-1] + sum(([(y + 1) * nx + x, (y + 2) * nx + x] for x in range(nx)), [])
+        strips.append(s)
+    strips.append([0, 0, 1, nx])  # a degenerate first triangle, then a real one
+    path = tmp_path / "strips.ply"
+    _write_tristrips_ply(path, v, strips, binary)
+    scan = scan_mesh_file(str(path))
+    assert scan.problem is None
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(path))
+    want = ms.current_mesh().face_matrix()
+    assert len(want) == 2 * (nx - 1) * (ny - 1) + 1
+    assert np.array_equal(scan.triangles()[0], want)
+    # And the package loads it as a mesh, not as a point cloud.
+    loaded = load_mesh_file(str(path))
+    assert loaded.meshset.current_mesh().face_number() == len(want)

@@ -259,6 +259,13 @@ def _scan_ply(path):
         verts = np.stack([vert[c] for c in ("x", "y", "z")], axis=1)
     except KeyError:
         return _failed("ply", "vertex element has no x, y, z properties")
+    if "face" not in data and "tristrips" in data:
+        strips = data["tristrips"]
+        key = "vertex_indices" if "vertex_indices" in strips else "vertex_index"
+        if key not in strips:
+            return _failed("ply", "tristrips element has no vertex_indices list")
+        tri = _unroll_strips(*strips[key])
+        return _result("ply", verts, np.full(len(tri), 3), tri.ravel())
     if "face" not in data:
         return _result("ply", verts, [], [])
     face = data["face"]
@@ -269,6 +276,35 @@ def _scan_ply(path):
     return _result("ply", verts, sizes, idx)
 
 
+def _unroll_strips(sizes, indices):
+    """Triangles of PLY triangle strips, as MeshLab reads them: -1 restarts a strip,
+    every other triangle is flipped to keep the orientation, and triangles with a
+    repeated corner (the strips' joins) are dropped.
+
+    Returns
+    -------
+    (n_triangles, 3) int64 array.
+    """
+    idx = np.asarray(indices, np.int64)
+    sizes = np.asarray(sizes, np.int64)
+    # A run is a maximal stretch of one strip without -1.
+    strip = np.repeat(np.arange(sizes.size), sizes)
+    brk = idx < 0
+    start = np.ones(idx.size, bool)
+    start[1:] = (strip[1:] != strip[:-1]) | brk[:-1]
+    run = np.cumsum(start) - 1
+    first = np.flatnonzero(start)
+    pos = np.arange(idx.size) - first[run]
+    # A triangle ends at every position >= 2 of a run whose three corners are valid.
+    end = np.flatnonzero(pos >= 2)
+    end = end[(run[end - 2] == run[end]) & ~brk[end] & ~brk[end - 1] & ~brk[end - 2]]
+    a, b, c = idx[end - 2], idx[end - 1], idx[end]
+    odd = (pos[end] - 2) % 2 == 1
+    tri = np.stack([np.where(odd, b, a), np.where(odd, a, b), c], axis=1)
+    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    return tri[keep]
+
+
 def _ply_ascii(body, elements):
     lines = [line.split() for line in body.decode("ascii", "replace").splitlines() if line.strip()]
     out, row = {}, 0
@@ -277,7 +313,7 @@ def _ply_ascii(body, elements):
         if len(rows) < count:
             raise ValueError(f"truncated: {len(rows)} of {count} {name} elements")
         row += count
-        if name not in ("vertex", "face"):
+        if name not in ("vertex", "face", "tristrips"):
             continue
         cols = {}
         if all(not isinstance(t, tuple) for _, t in props):
@@ -321,11 +357,11 @@ def _ply_binary(body, elements, order):
                 raise ValueError(f"truncated: the {name} block needs {need} bytes")
             arr = np.frombuffer(buf, dt, count, pos)
             pos += need
-            if name in ("vertex", "face"):
+            if name in ("vertex", "face", "tristrips"):
                 out[name] = {p: arr[p].astype(np.float64) for p, _ in props}
             continue
         cols, pos = _ply_binary_lists(buf, pos, count, props, order, name)
-        if name in ("vertex", "face"):
+        if name in ("vertex", "face", "tristrips"):
             out[name] = cols
     return out
 
