@@ -62,7 +62,7 @@ def row_argmax(a):
     return best
 
 
-def heavy_edge_matching(adjacency, volume, passes=5):
+def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     """One round of heavy-edge matching (pairs, plus leftovers joining a neighbour).
 
     Each pass matches the free nodes that are each other's most similar free
@@ -76,6 +76,9 @@ def heavy_edge_matching(adjacency, volume, passes=5):
     adjacency : (n, n) csr_matrix, symmetric, zero diagonal.
     volume : (n,) float array
     passes : int, matching passes over the free nodes.
+    area, max_area : (n,) float array and float, optional: no two nodes whose
+        areas add up to more than ``max_area`` are merged (aggregates of nearly
+        equal area: a finely meshed region does not get more of them).
 
     Returns
     -------
@@ -96,9 +99,11 @@ def heavy_edge_matching(adjacency, volume, passes=5):
     norm = np.floor(np.log(np.maximum(norm, 1e-300)) / np.log(1.25)) + h / 1000003.0
     idx = np.arange(n)
     partner = np.full(n, -1, np.int64)
+    allowed = np.ones(coo.row.size, bool) if max_area is None else \
+        np.asarray(area)[coo.row] + np.asarray(area)[coo.col] <= max_area
     for _ in range(passes):
         free = partner < 0
-        keep = free[coo.row] & free[coo.col]
+        keep = free[coo.row] & free[coo.col] & allowed
         if not keep.any():
             break
         b = sp.csr_matrix((norm[keep], (coo.row[keep], coo.col[keep])), shape=(n, n))
@@ -109,7 +114,9 @@ def heavy_edge_matching(adjacency, volume, passes=5):
     rep = np.where(partner >= 0, np.minimum(idx, partner), idx)
     lonely = partner < 0
     if lonely.any():
-        b = sp.csr_matrix((norm, (coo.row, coo.col)), shape=(n, n))
+        ok = allowed if max_area is None else \
+            np.asarray(area)[coo.row] + 2 * np.asarray(area)[coo.col] <= max_area
+        b = sp.csr_matrix((norm[ok], (coo.row[ok], coo.col[ok])), shape=(n, n))
         best = row_argmax(b)
         join = lonely & (best >= 0) & (partner[np.maximum(best, 0)] >= 0)
         rep[join] = rep[best[join]]
@@ -128,7 +135,7 @@ def aggregate_graph(a, groups, m):
     return c
 
 
-def coarsen_graph(adjacency, volume, area, target, max_rounds=30):
+def coarsen_graph(adjacency, volume, area, target, max_rounds=30, equal_area=False):
     """Coarsen until at most ``target`` nodes remain (or matching stalls).
 
     Parameters
@@ -138,6 +145,11 @@ def coarsen_graph(adjacency, volume, area, target, max_rounds=30):
     area : (n,) float array, face areas.
     target : int, number of aggregates to stop at.
     max_rounds : int
+    equal_area : bool
+        Aggregates of nearly equal area: no merge makes an aggregate larger
+        than 1.5x the total area / ``target``, so the number of aggregates in a
+        region follows its area, not its triangle count (faces larger than that
+        stay single).
 
     Returns
     -------
@@ -148,11 +160,13 @@ def coarsen_graph(adjacency, volume, area, target, max_rounds=30):
     groups = np.arange(n, dtype=np.int64)
     vol = np.asarray(volume, np.float64).copy()
     ar = np.asarray(area, np.float64).copy()
+    total = float(ar.sum())
     for _ in range(max_rounds):
         m_now = a.shape[0]
         if m_now <= target:
             break
-        g = heavy_edge_matching(a, vol)
+        g = heavy_edge_matching(a, vol, area=ar,
+                                max_area=1.5 * total / target if equal_area else None)
         m = int(g.max()) + 1
         if m > 0.95 * m_now:  # matching stalled
             break

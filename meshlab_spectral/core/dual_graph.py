@@ -331,7 +331,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
                  normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
-                 sharp_line=0.0):
+                 sharp_line=0.0, bend=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -364,6 +364,11 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         sharp edges at least this long count (a CAD feature line; the isolated
         bent edges of a coarse organic mesh do not). 0: every sharp edge.
 
+    bend : (n_pairs,) float array, optional: the signed bend (radians) the
+        concavity and convexity factors read instead of the dihedral angle,
+        e.g. the fixed-scale :meth:`~.surface_scale.CurvatureField.bend`; NaN
+        entries fall back to the dihedral angle.
+
     Returns
     -------
     (n_pairs,) float64 array, all > 0.
@@ -376,8 +381,9 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     theta = None
     if concavity or convexity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
-        scale = np.where(theta < 0, concavity, convexity)
-        w = w * np.exp(-scale * np.abs(theta) / np.pi)
+        bent = theta if bend is None else np.where(np.isnan(bend), theta, bend)
+        scale = np.where(bent < 0, concavity, convexity)
+        w = w * np.exp(-scale * np.abs(bent) / np.pi)
     if sharp_angle:
         sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals,
                               min_length=sharp_line, theta=theta)

@@ -20,6 +20,9 @@ __all__ = ["PRESETS", "DEFAULT_PRESET", "resolve_options", "OPTION_DOCS"]
 #: Every option, its meaning, for --help and error messages.
 OPTION_DOCS = {
     "curvature_smoothing": "rounds of area-weighted averaging of face curvatures over the dual graph (0 = off)",
+    "curvature_scale": "measure the curvature of the surface averaged over this radius, as a fraction of sqrt(surface area), from the edges' dihedral angles (0 = the input's per-vertex curvatures, the paper)",
+    "bend_scale": "concavity/convexity read the bend of the surface across each edge at this radius (fraction of sqrt(area)) instead of the edge's own dihedral angle (0 = the edge's angle)",
+    "bend_concave": "the bend is measured from the concave edges alone (nearby convex bends do not cancel a concave crease)",
     "flat_threshold": "a face is flat (no shape index) when curvedness * average radius < this",
     "band": "hyperbolic shape-index band (lo, hi]",
     "band_rule": "how two faces' shape indices are read: both | either | mean | none",
@@ -58,6 +61,9 @@ OPTION_DOCS = {
 _PRESETS = {
     "paper": dict(
         curvature_smoothing=0,
+        curvature_scale=0.0,
+        bend_scale=0.0,
+        bend_concave=False,
         flat_threshold=0.05,
         band=(0.25, 0.5),
         band_rule="both",
@@ -214,6 +220,9 @@ def _band(value):
 #: How each option's value is checked (and normalised) before use.
 _CHECKS = {
     "curvature_smoothing": _number(0, integer=True),
+    "curvature_scale": _number(0, 1),
+    "bend_scale": _number(0, 1),
+    "bend_concave": _flag,
     "flat_threshold": _number(0),
     "band": _band,
     "band_rule": _choice("both", "either", "mean", "none"),

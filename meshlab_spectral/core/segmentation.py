@@ -17,6 +17,7 @@ import scipy.sparse as sp
 
 from . import dual_graph as dg
 from . import shape_index as shp
+from . import surface_scale as ss
 from .coarsen import aggregate_graph, coarsen_graph
 from ..errors import MeshError, ParameterError
 from .presets import DEFAULT_PRESET, resolve_options
@@ -189,6 +190,15 @@ def smooth_face_values(values, adjacency, areas, rounds):
     return x
 
 
+def _edge_bend(field_, vertices, links):
+    """Fixed-scale bend (radians, signed) of every EDGE link across its shared edge;
+    NaN for links without an edge (their own dihedral angle is used)."""
+    out = np.full(links.pairs.shape[0], np.nan)
+    edge = links.kind == dg.EDGE
+    out[edge] = field_.bend(vertices, links.edges[edge])
+    return out
+
+
 class _Stopwatch:
     """Wall and CPU seconds per named stage."""
 
@@ -324,7 +334,26 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
 
     # Curvatures (1 / length) in the units of the scaled mesh.
     k1, k2 = shp.sort_principal_curvatures(k1 / unit, k2 / unit)
-    fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
+    total_area = float(areas.sum())
+    fields = {}
+
+    def field_at(fraction, concave=False):
+        # The curvature of the surface at a fixed scale (a fraction of
+        # sqrt(area)), from every edge's dihedral angle: independent of how the
+        # surface is triangulated (see surface_scale). ``concave``: from the
+        # concave edges alone, so nearby convex bends cannot cancel a crease.
+        if (fraction, concave) not in fields:
+            theta_edges = dg.dihedral_angles(v, f, adj)
+            if concave:
+                theta_edges = np.minimum(theta_edges, 0.0)
+            fields[fraction, concave] = ss.surface_curvature(
+                v, f, adj.edges, theta_edges, fraction * np.sqrt(total_area), areas=areas)
+        return fields[fraction, concave]
+
+    if params["curvature_scale"]:
+        fk1, fk2 = field_at(params["curvature_scale"]).k1, field_at(params["curvature_scale"]).k2
+    else:
+        fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
     if params["curvature_smoothing"]:
         fk = smooth_face_values(np.stack([fk1, fk2], axis=1), adj, areas,
                                 params["curvature_smoothing"])
@@ -347,18 +376,31 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     # in average radii: nothing depends on how many triangles cover a region.
     by_area = params["volume"] == "area"
     edge = links.kind == dg.EDGE
-    unit = scale if by_area else (links.lengths[edge].mean() if edge.any() else 1.0)
+    # Lengths are measured in ``length_unit``. With volume="area" that is the
+    # edge of a virtual equilateral triangle of area ``cell`` (a fixed fraction
+    # of the surface, never the mesh's own triangles), and a face weighs what
+    # such triangles would (size = area / cell, volume = 3 area / cell, the
+    # degree of a face of an evenly meshed surface): the cut statistics then
+    # take the same values as the degree model's on an evenly meshed surface
+    # (the cell's size cancels out of every score), so the thresholds carry over,
+    # while nothing depends on where the triangles are small.
+    cell = total_area * 1e-4
+    length_unit = np.sqrt(4 * cell / np.sqrt(3)) if by_area else \
+        (links.lengths[edge].mean() if edge.any() else 1.0)
     w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
-                        edge_length=params["edge_length"], length_unit=unit,
+                        edge_length=params["edge_length"], length_unit=length_unit,
                         sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
-                        sharp_line=params["sharp_line"] * scale)
+                        sharp_line=params["sharp_line"] * scale,
+                        bend=(_edge_bend(field_at(params["bend_scale"], params["bend_concave"]), v, links)
+                              if params["bend_scale"] else None))
     a = dg.similarity_matrix(links, w, n_faces)
     # The plain length of every link, in the weights' unit: each split's cut
     # length and crease strength (the mean similarity factor along the cut).
-    plain = dg.similarity_matrix(links, np.maximum(links.lengths / unit, 1e-300), n_faces)
-    volume = areas / areas.sum() if by_area else None  # None: the weighted degree
+    plain = dg.similarity_matrix(links, np.maximum(links.lengths / length_unit, 1e-300),
+                                 n_faces)
+    volume = 3 * areas / cell if by_area else None  # None: the weighted degree
     watch.lap("graph")
 
     # Automatic mode: parts under min_fragment_fraction of the area are not cut
@@ -390,7 +432,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     if params["coarsen"] and n_faces > params["coarsen_above"] \
             and (n_segments is None or n_segments * 10 <= params["coarsen"]):
         vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
-        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]))
+        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]), equal_area=by_area)
         graph, g_area, g_volume = coarse.adjacency, coarse.area, coarse.volume
         plain = aggregate_graph(plain, coarse.groups, graph.shape[0])
         node_faces = np.bincount(coarse.groups, weights=base_faces,
@@ -404,7 +446,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         normalize=bool(params["normalize_rows"]), warm_start=bool(params["warm_start"]),
         progress=progress, node_faces=node_faces, balance=float(params["balance"]),
         forced_score=params["forced_score"], forced_balance=params["forced_balance"],
-        size=g_area / g_area.sum() if by_area else None, min_size=min_area if by_area else None,
+        size=g_area / cell if by_area else None,
+        min_size=min_area * total_area / cell if by_area else None,
         mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
         stop_rule=params["stop_rule"])
     if coarse is not None:

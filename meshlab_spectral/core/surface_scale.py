@@ -1,0 +1,240 @@
+"""Stage 1a: curvature as a property of the surface at a fixed scale (numpy/scipy only).
+
+Per-vertex curvature from a one-ring estimator measures the triangles as much
+as the shape: on a finely meshed region it sees finger- and face-scale detail,
+on a coarse one it does not, and on a region subdivided in place (new vertices
+on the old flat triangles) it reads the new vertices as flat and the old edges
+as sharp folds. Here the curvature is measured so that it does not depend on
+how the surface is triangulated:
+
+1. **Normal-cycle tensor** (Cohen-Steiner & Morvan 2003): every manifold edge
+   ``e`` contributes ``beta_e |e| e e^T`` (``beta_e`` its signed dihedral
+   angle, positive on convex edges; ``e`` its unit direction), half to each
+   end vertex. This is an *integral* of the curvature over the surface: a
+   flat triangle subdivided into smaller ones adds edges with ``beta = 0`` and
+   leaves every sum unchanged, and a crease spread over ten small edges sums to
+   the same as one sharp edge.
+2. **Diffusion for a fixed time**: the integrated tensors are turned into a
+   density and smoothed by one implicit heat step ``(M + t L) X = Q`` with the
+   cotangent Laplacian ``L`` and the lumped mass ``M`` (vertex areas). Both are
+   discretisations of the same continuous operator on every triangulation, so
+   the result is the curvature density of the surface averaged over a
+   geodesic neighbourhood of radius about ``sqrt(2 t)``, whatever the mesh.
+3. The smoothed density's two tangent eigenvalues are the principal
+   curvatures (its eigenvectors are the principal directions turned by 90
+   degrees); the normal curvature across an edge ``e`` is ``e^T X e``.
+
+Units: lengths in mesh units, curvatures in 1 / length, ``radius`` in mesh
+units (the caller turns a fraction of ``sqrt(area)`` into it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    from .._types import ArrayLike, Floats
+
+__all__ = ["CurvatureField", "cotangent_laplacian", "vertex_areas", "edge_curvature_tensors",
+           "surface_curvature"]
+
+#: Components of a symmetric 3x3 tensor stored as 6 columns: xx, yy, zz, xy, xz, yz.
+_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+@dataclass(frozen=True)
+class CurvatureField:
+    """Curvature of the surface at a fixed scale.
+
+    Attributes
+    ----------
+    vertex_tensor : (n_vertices, 6) float64 array, the smoothed normal-cycle
+        density (1 / length) per vertex, symmetric 3x3 tensors as
+        ``xx, yy, zz, xy, xz, yz``.
+    k1, k2 : (n_faces,) float64 arrays, principal curvatures per face
+        (``k1 >= k2``, positive on a convex cap with outward normals).
+    radius : float, the smoothing radius ``sqrt(2 t)`` in mesh units.
+    """
+
+    vertex_tensor: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    radius: float
+
+    def bend(self, vertices: ArrayLike, edges: ArrayLike) -> Floats:
+        """How much the surface bends across each edge over the field's width.
+
+        ``e^T X e`` (the normal curvature perpendicular to the edge, from the
+        mean of the two end vertices' smoothed tensors) times ``2 sqrt(t) =
+        sqrt(2) * radius``: for one isolated crease of exterior angle theta this
+        is about theta at the crease, for a smooth bend the angle the normal
+        turns through over that width. Radians; positive convex, negative concave.
+
+        Parameters
+        ----------
+        vertices : (n_vertices, 3) float array
+        edges : (n, 2) int array of vertex indices.
+
+        Returns
+        -------
+        (n,) float64 array.
+        """
+        v = np.asarray(vertices, np.float64)
+        e = np.asarray(edges, np.int64)
+        if e.size == 0:
+            return np.zeros(0)
+        d = v[e[:, 1]] - v[e[:, 0]]
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        x = 0.5 * (self.vertex_tensor[e[:, 0]] + self.vertex_tensor[e[:, 1]])
+        quad = (x[:, 0] * d[:, 0] ** 2 + x[:, 1] * d[:, 1] ** 2 + x[:, 2] * d[:, 2] ** 2
+                + 2 * (x[:, 3] * d[:, 0] * d[:, 1] + x[:, 4] * d[:, 0] * d[:, 2]
+                       + x[:, 5] * d[:, 1] * d[:, 2]))
+        return quad * np.sqrt(2.0) * self.radius
+
+
+def vertex_areas(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None) -> Floats:
+    """Lumped mass: a third of the area of every face around each vertex, shape (n_vertices,)."""
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    if areas is None:
+        areas = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+                                     axis=1)
+    return np.bincount(f.ravel(), weights=np.repeat(np.asarray(areas) / 3.0, 3),
+                       minlength=v.shape[0])
+
+
+def cotangent_laplacian(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:
+    """The cotangent Laplacian ``L`` (positive semi-definite, rows sum to 0).
+
+    ``L_ij = -(cot a_ij + cot b_ij) / 2`` for an edge ``ij`` with opposite
+    angles ``a_ij, b_ij``. Negative cotangents (obtuse angles) are set to 0 so
+    that one diffusion step never overshoots (every weight >= 0: a maximum
+    principle); that changes the operator only on badly shaped triangles.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array
+
+    Returns
+    -------
+    (n_vertices, n_vertices) csr_matrix, float64.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    n = v.shape[0]
+    rows, cols, vals = [], [], []
+    for i in range(3):
+        a, b, c = f[:, i], f[:, (i + 1) % 3], f[:, (i + 2) % 3]
+        # Angle at corner a, opposite the edge (b, c).
+        u, w = v[b] - v[a], v[c] - v[a]
+        cross = np.linalg.norm(np.cross(u, w), axis=1)
+        cot = (u * w).sum(axis=1) / np.maximum(cross, 1e-300)
+        cot = np.where(cross > 0, np.maximum(cot, 0.0), 0.0)
+        rows += [b, c]
+        cols += [c, b]
+        vals += [0.5 * cot, 0.5 * cot]
+    w = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n, n))
+    return (sp.diags(np.asarray(w.sum(axis=1)).ravel()) - w).tocsr()
+
+
+def edge_curvature_tensors(vertices: ArrayLike, edges: ArrayLike, angles: ArrayLike,
+                           n_vertices: int) -> Floats:
+    """Integrated normal-cycle tensor per vertex: half of ``beta |e| e e^T`` of every
+    edge at each of its two ends.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    edges : (n_edges, 2) int array, the manifold edges.
+    angles : (n_edges,) float array, signed exterior dihedral angle (radians,
+        positive convex).
+    n_vertices : int
+
+    Returns
+    -------
+    (n_vertices, 6) float64 array (length: the tensor integrated over the
+    vertex's share of the surface).
+    """
+    v = np.asarray(vertices, np.float64)
+    e = np.asarray(edges, np.int64).reshape(-1, 2)
+    d = v[e[:, 1]] - v[e[:, 0]]
+    length = np.linalg.norm(d, axis=1)
+    d = d / np.maximum(length, 1e-300)[:, None]
+    s = 0.5 * np.asarray(angles, np.float64) * length
+    q = np.zeros((n_vertices, 6))
+    for col, (i, j) in enumerate(_SYM):
+        val = s * d[:, i] * d[:, j]
+        q[:, col] = np.bincount(e[:, 0], weights=val, minlength=n_vertices) \
+            + np.bincount(e[:, 1], weights=val, minlength=n_vertices)
+    return q
+
+
+def _tangent_eigenvalues(x, normals):
+    """The two eigenvalues of symmetric tensors restricted to the planes
+    orthogonal to ``normals``, largest first. x: (n, 6), normals: (n, 3) unit."""
+    n = normals
+    # An orthonormal tangent basis (u, w) per plane.
+    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    u = np.cross(n, helper)
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    w = np.cross(n, u)
+
+    def form(p, q):
+        return (x[:, 0] * p[:, 0] * q[:, 0] + x[:, 1] * p[:, 1] * q[:, 1]
+                + x[:, 2] * p[:, 2] * q[:, 2]
+                + x[:, 3] * (p[:, 0] * q[:, 1] + p[:, 1] * q[:, 0])
+                + x[:, 4] * (p[:, 0] * q[:, 2] + p[:, 2] * q[:, 0])
+                + x[:, 5] * (p[:, 1] * q[:, 2] + p[:, 2] * q[:, 1]))
+
+    a, b, c = form(u, u), form(u, w), form(w, w)
+    mid = 0.5 * (a + c)
+    half = np.sqrt(0.25 * (a - c) ** 2 + b * b)
+    return mid + half, mid - half
+
+
+def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
+                      angles: ArrayLike, radius: float, *,
+                      areas: ArrayLike | None = None, normals: ArrayLike | None = None
+                      ) -> CurvatureField:
+    """Principal curvatures of the surface averaged over a fixed geodesic radius.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array, consistently oriented (outward for closed parts).
+    edges : (n_edges, 2) int array, the manifold edges (``FaceAdjacency.edges``).
+    angles : (n_edges,) float array, their signed exterior dihedral angles
+        (radians, positive convex: :func:`~.dual_graph.dihedral_angles`).
+    radius : float > 0, smoothing radius in mesh units (diffusion time
+        ``t = radius**2 / 2``).
+    areas : (n_faces,) float array, optional.
+    normals : (n_faces, 3) float array of unit normals, optional.
+
+    Returns
+    -------
+    CurvatureField
+    """
+    from scipy.sparse.linalg import splu
+
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    nv = v.shape[0]
+    if normals is None:
+        nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        normals = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    q = edge_curvature_tensors(v, edges, angles, nv)
+    mass = vertex_areas(v, f, areas)
+    t = 0.5 * float(radius) ** 2
+    # Unreferenced vertices have no mass: keep the system regular there.
+    m = np.where(mass > 0, mass, 1.0)
+    system = (sp.diags(m) + t * cotangent_laplacian(v, f)).tocsc()
+    x = splu(system).solve(q)
+    x[mass <= 0] = 0.0
+    k1, k2 = _tangent_eigenvalues(x[f].mean(axis=1), np.asarray(normals, np.float64))
+    return CurvatureField(vertex_tensor=x, k1=k1, k2=k2, radius=float(radius))

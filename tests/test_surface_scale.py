@@ -1,0 +1,156 @@
+"""Curvature at a fixed surface scale: analytic values and independence of the triangulation."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from meshlab_spectral.core import synthetic
+from meshlab_spectral.core.coarsen import coarsen_graph
+from meshlab_spectral.core.dual_graph import dihedral_angles, face_adjacency
+from meshlab_spectral.core.shape_index import face_areas, shape_index
+from meshlab_spectral.core.surface_scale import (cotangent_laplacian, edge_curvature_tensors,
+                                                 surface_curvature, vertex_areas)
+
+
+def _field(v, f, radius):
+    adj = face_adjacency(f)
+    return surface_curvature(v, f, adj.edges, dihedral_angles(v, f, adj), radius), adj
+
+
+def midpoint_subdivide(v, f, selected=None):
+    """Split the selected faces 1-to-4 at their edge midpoints (the surface is unchanged);
+    their unselected neighbours are split 1-to-2 per split edge so the mesh stays conforming.
+    Returns the new vertices, faces and each new face's parent face."""
+    f = np.asarray(f)
+    sel = np.ones(len(f), bool) if selected is None else np.asarray(selected, bool)
+    split_edges = {}
+    verts = [p for p in np.asarray(v, float)]
+
+    def mid(a, b):
+        key = (min(a, b), max(a, b))
+        if key not in split_edges:
+            split_edges[key] = len(verts)
+            verts.append(0.5 * (verts[a] + verts[b]))
+        return split_edges[key]
+
+    for i in np.flatnonzero(sel):
+        a, b, c = f[i]
+        mid(a, b), mid(b, c), mid(c, a)
+    faces, parent = [], []
+    for i, (a, b, c) in enumerate(f):
+        m = [split_edges.get((min(x, y), max(x, y))) for x, y in ((a, b), (b, c), (c, a))]
+        if all(x is not None for x in m):
+            ab, bc, ca = m
+            new = [(a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca)]
+        elif any(x is not None for x in m):
+            # One split edge (neighbour of the selection): two triangles.
+            j = [x is not None for x in m].index(True)
+            p, q, r = [(a, b, c), (b, c, a), (c, a, b)][j]
+            new = [(p, m[j], r), (m[j], q, r)]
+            assert sum(x is not None for x in m) == 1, "test helper: neighbours with 2 split edges"
+        else:
+            new = [(a, b, c)]
+        faces += new
+        parent += [i] * len(new)
+    return np.array(verts), np.array(faces, np.int64), np.array(parent)
+
+
+def test_sphere_curvature_is_one_over_radius():
+    v, f = synthetic.uv_sphere(2.0, 48, 64)
+    fld, _ = _field(v, f, 0.2)
+    inner = np.abs(v[f].mean(axis=1)[:, 2]) < 1.5  # away from the poles' slivers
+    assert np.median(fld.k1[inner]) == pytest.approx(0.5, rel=0.03)
+    assert np.median(fld.k2[inner]) == pytest.approx(0.5, rel=0.03)
+    assert np.all(shape_index(fld.k1[inner], fld.k2[inner]) > 0.95)
+
+
+def test_torus_curvatures_match_the_analytic_ones():
+    v, f, ang = synthetic.torus(3.0, 1.0, 96, 48)
+    ka, kb = synthetic.torus_curvatures(ang)
+    fld, _ = _field(v, f, 0.15)
+    # Mean absolute error against the analytic values at the faces' vertices.
+    assert np.abs(fld.k1 - ka[f].mean(axis=1)).mean() < 0.03
+    assert np.abs(fld.k2 - kb[f].mean(axis=1)).mean() < 0.05
+    # Saddles on the inside of the ring, convex outside.
+    inside = np.cos(ang[f][:, :, 1].mean(axis=1)) < -0.8
+    assert np.all(fld.k2[inside] < 0) and np.all(fld.k1[inside] > 0)
+
+
+def test_subdividing_the_triangles_does_not_change_the_field():
+    # The same surface, its triangles split in place twice (16x the faces):
+    # one-ring curvature changes there, the fixed-scale field must not.
+    v, f, _ = synthetic.torus(3.0, 1.0, 48, 24)
+    fld, _ = _field(v, f, 0.4)
+    v2, f2, p2 = midpoint_subdivide(v, f)
+    v3, f3, p3 = midpoint_subdivide(v2, f2)
+    fine, _ = _field(v3, f3, 0.4)
+    parent = p2[p3]
+    si, si_fine = shape_index(fld.k1, fld.k2), shape_index(fine.k1, fine.k2)
+    assert np.abs(si_fine - si[parent]).mean() < 0.01
+    assert np.abs(fine.k1 - fld.k1[parent]).mean() < 0.04  # k1 is about 1 here
+    # Without the fixed scale (a radius far below the triangles) the same
+    # estimator reads the subdivided faces as flat and the old edges as folds.
+    raw, _ = _field(v, f, 1e-3)
+    raw_fine, _ = _field(v3, f3, 1e-3)
+    assert np.abs(shape_index(raw_fine.k1, raw_fine.k2) - shape_index(raw.k1, raw.k2)[parent]
+                  ).mean() > 0.05  # 5x the bound the fixed scale meets
+
+
+def test_refining_one_region_moves_the_field_less_than_the_triangle_signal():
+    # Half the torus subdivided: compare with the per-vertex angle sum (a one-ring signal).
+    v, f, _ = synthetic.torus(3.0, 1.0, 48, 24)
+    half = v[f].mean(axis=1)[:, 0] > 0
+    v2, f2, parent = midpoint_subdivide(v, f, half)
+    a, _ = _field(v, f, 0.4)
+    b, _ = _field(v2, f2, 0.4)
+    moved = np.abs(shape_index(b.k1, b.k2) - shape_index(a.k1, a.k2)[parent])
+    assert np.percentile(moved, 95) < 0.03
+
+
+def test_normal_cycle_tensor_integrates_the_mean_curvature():
+    # Sum over edges of beta |e| / 2 is the integral of the mean curvature; on a
+    # sphere of radius R that is 4 pi R; the trace of the summed tensor is twice it.
+    v, f = synthetic.uv_sphere(1.5, 64, 96)
+    adj = face_adjacency(f)
+    q = edge_curvature_tensors(v, adj.edges, dihedral_angles(v, f, adj), len(v))
+    assert q[:, :3].sum() == pytest.approx(2 * 4 * np.pi * 1.5, rel=0.01)
+
+
+def test_cotangent_laplacian_is_psd_with_zero_row_sums_and_reproduces_area():
+    v, f, _ = synthetic.torus(3.0, 1.0, 32, 16)
+    lap = cotangent_laplacian(v, f)
+    assert abs(lap - lap.T).max() < 1e-12
+    assert np.abs(np.asarray(lap.sum(axis=1))).max() < 1e-10
+    assert np.linalg.eigvalsh(lap.toarray()).min() > -1e-9
+    assert vertex_areas(v, f).sum() == pytest.approx(face_areas(v, f).sum())
+    # The Dirichlet energy of a linear function x on the torus is its gradient's squared
+    # norm integrated over the surface; for a flat plane patch it is exactly the area.
+    pv, pf = synthetic.saddle_patch(21, 1.0)
+    flat = pv.copy()
+    flat[:, 2] = 0
+    x = flat[:, 0]
+    energy = x @ (cotangent_laplacian(flat, pf) @ x)
+    assert energy == pytest.approx(face_areas(flat, pf).sum(), rel=1e-9)
+
+
+def test_equal_area_coarsening_ignores_where_triangles_are_small():
+    # A strip whose left half has 16x smaller cells: plain matching gives the
+    # fine half most aggregates; equal-area matching gives both halves about
+    # as many as their areas.
+    nx, ny = 64, 16
+    area = np.where(np.arange(nx * ny) % nx < nx // 2, 1.0 / 16, 1.0)
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    rows = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
+    cols = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+    a = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nx * ny,) * 2)
+    a = a + a.T
+    left = np.arange(nx * ny) % nx < nx // 2
+
+    def share_of_fine_half(equal):
+        c = coarsen_graph(a, area, area, 80, equal_area=equal)
+        fine = np.unique(c.groups[left]).size
+        return fine / (fine + np.unique(c.groups[~left]).size)
+
+    assert share_of_fine_half(False) > 0.35
+    # The fine half holds 1/17 of the area.
+    assert share_of_fine_half(True) < 0.2
