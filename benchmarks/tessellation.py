@@ -2,7 +2,8 @@
 
 Inputs are the development models and their re-triangulated variants made by
 ``../shared/psb/remesh.py`` (iso: isotropic remeshing, dec: quadric decimation to
-25 %, half: one half subdivided), each in the benchmark's layout with the human
+25 %, half: one half subdivided, local: the region near one extremity subdivided
+twice), each in the benchmark's layout with the human
 segmentations carried over. For every preset and variant this reports
 
 - 1-RI against the carried-over human segmentations (the benchmark's protocol),
@@ -22,6 +23,8 @@ Usage (make the variants first, once; about 20 minutes)::
         --presets default,paper --out benchmarks/results/tessellation
 
 ``--reuse`` keeps segmentations already in ``OUT/runs/`` (re-scores them).
+A variant folder that holds only some of the models is scored on those (the
+count is in the table); a missing variant is skipped.
 """
 
 import argparse
@@ -40,7 +43,7 @@ from meshlab_spectral.evaluation.metrics import rand_index_error  # noqa: E402
 from meshlab_spectral.meshlab import fileio  # noqa: E402
 from meshlab_spectral.meshlab.meshfile import scan_mesh_file  # noqa: E402
 
-VARIANTS = ("iso", "dec", "half")
+VARIANTS = ("iso", "dec", "half", "local")
 
 
 def _mesh(path):
@@ -69,12 +72,13 @@ def consistency(orig_off, orig_seg, var_off, var_seg):
     return float(rand_index_error(a, b))
 
 
-def _run(data, out, preset, reuse, references, jobs):
+def _run(data, out, preset, reuse, references, jobs, ids=None):
     done = os.path.join(out, "results.json")
     if reuse and os.path.exists(done):
         with open(done) as fh:
             return json.load(fh)
-    summary, failures = run_benchmark(data, out, preset, jobs=jobs, references=references)
+    summary, failures = run_benchmark(data, out, preset, jobs=jobs, references=references,
+                                      ids=ids)
     return {**summary, "failures": failures}
 
 
@@ -107,14 +111,21 @@ def main():
         runs = os.path.join(a.out, "runs", preset)
         res = {"original": _run(a.original, os.path.join(runs, "original"), preset, a.reuse,
                                 True, a.jobs)}
+        present = {}
         for var in VARIANTS:
+            folder = os.path.join(a.variants, var, "off")
+            if not os.path.isdir(folder):
+                print(f"{var}: no such variant under {a.variants}, skipped", file=sys.stderr)
+                continue
+            have = {n[:-4] for n in os.listdir(folder) if n.endswith(".off")}
+            present[var] = [mid for mid, _, _ in rows if mid in have]
             res[var] = _run(os.path.join(a.variants, var), os.path.join(runs, var), preset,
-                            a.reuse, False, a.jobs)
+                            a.reuse, False, a.jobs, ids=present[var])
         entry = {"original": {"RI_error": res["original"]["overall"]["RI_error"],
                               "failures": len(res["original"]["failures"])}}
-        for var in VARIANTS:
+        for var in present:
             cons = {}
-            for mid, _, _ in rows:
+            for mid in present[var]:
                 o_seg = os.path.join(runs, "original", f"{mid}.seg")
                 v_seg = os.path.join(runs, var, f"{mid}.seg")
                 if os.path.exists(o_seg) and os.path.exists(v_seg):
@@ -123,7 +134,7 @@ def main():
                                             v_seg)
                 else:
                     cons[mid] = None
-            entry[var] = {"RI_error": res[var]["overall"]["RI_error"],
+            entry[var] = {"RI_error": res[var]["overall"]["RI_error"], "n": len(present[var]),
                           "failures": len(res[var]["failures"]),
                           "consistency": summarize_values(cons.values()),
                           "consistency_tuning": summarize_values(cons[m] for m in tune if m in cons),
@@ -143,14 +154,16 @@ def main():
     report["area_ratio"] = ratios
     fileio.write_text(os.path.join(a.out, "results.json"), json.dumps(report, indent=1))
     lines = [f"Command: `{report['command']}`", "",
-             "| preset | variant | 1-RI vs people | consistency median | p90 | share > 0.10 | refused |",
-             "|---|---|---|---|---|---|---|"]
+             "| preset | variant | models | 1-RI vs people | consistency median | p90 | share > 0.10 | refused |",
+             "|---|---|---|---|---|---|---|---|"]
     for preset, e in report["presets"].items():
-        lines.append(f"| {preset} | original | {e['original']['RI_error']:.3f} | | | | "
+        lines.append(f"| {preset} | original | {len(rows)} | {e['original']['RI_error']:.3f} | | | | "
                      f"{e['original']['failures']} |")
         for var in VARIANTS:
+            if var not in e:
+                continue
             c = e[var]["consistency"]
-            lines.append(f"| {preset} | {var} | {e[var]['RI_error']:.3f} | {c.get('median', float('nan')):.3f} | "
+            lines.append(f"| {preset} | {var} | {e[var]['n']} | {e[var]['RI_error']:.3f} | {c.get('median', float('nan')):.3f} | "
                          f"{c.get('p90', float('nan')):.3f} | {100 * c.get('share_above_0.10', float('nan')):.0f} % | "
                          f"{e[var]['failures']} |")
     lines += ["", "Excess of 1-RI over people on the original meshes, by face-area ratio (p90/p10):", "",

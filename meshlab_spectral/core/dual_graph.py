@@ -364,10 +364,10 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         sharp edges at least this long count (a CAD feature line; the isolated
         bent edges of a coarse organic mesh do not). 0: every sharp edge.
 
-    bend : (n_pairs,) float array, optional: the signed bend (radians) the
-        concavity and convexity factors read instead of the dihedral angle,
-        e.g. the fixed-scale :meth:`~.surface_scale.CurvatureField.bend`; NaN
-        entries fall back to the dihedral angle.
+    bend : (n_pairs,) float array, optional: a signed bend (radians) per link,
+        e.g. the fixed-scale concave :meth:`~.surface_scale.CurvatureField.bend`;
+        the concavity and convexity factors then read the smaller (more
+        concave) of it and the dihedral angle; NaN entries: the dihedral angle.
 
     Returns
     -------
@@ -381,7 +381,10 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     theta = None
     if concavity or convexity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
-        bent = theta if bend is None else np.where(np.isnan(bend), theta, bend)
+        # The more concave of the edge's own angle and the given bend: a crease
+        # on one sharp edge and the same crease spread over many small edges
+        # both count (NaN: no bend for that link).
+        bent = theta if bend is None else np.fmin(theta, bend)
         scale = np.where(bent < 0, concavity, convexity)
         w = w * np.exp(-scale * np.abs(bent) / np.pi)
     if sharp_angle:

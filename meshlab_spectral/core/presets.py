@@ -21,8 +21,7 @@ __all__ = ["PRESETS", "DEFAULT_PRESET", "resolve_options", "OPTION_DOCS"]
 OPTION_DOCS = {
     "curvature_smoothing": "rounds of area-weighted averaging of face curvatures over the dual graph (0 = off)",
     "curvature_scale": "measure the curvature of the surface averaged over this radius, as a fraction of sqrt(surface area), from the edges' dihedral angles (0 = the input's per-vertex curvatures, the paper)",
-    "bend_scale": "concavity/convexity read the bend of the surface across each edge at this radius (fraction of sqrt(area)) instead of the edge's own dihedral angle (0 = the edge's angle)",
-    "bend_concave": "the bend is measured from the concave edges alone (nearby convex bends do not cancel a concave crease)",
+    "bend_scale": "concavity reads the more concave of the edge's dihedral angle and the concave bend of the surface across the edge over this radius (fraction of sqrt(area)), so a crease spread over many small edges counts as one sharp edge (0 = the edge's angle alone)",
     "flat_threshold": "a face is flat (no shape index) when curvedness * average radius < this",
     "band": "hyperbolic shape-index band (lo, hi]",
     "band_rule": "how two faces' shape indices are read: both | either | mean | none",
@@ -63,7 +62,6 @@ _PRESETS = {
         curvature_smoothing=0,
         curvature_scale=0.0,
         bend_scale=0.0,
-        bend_concave=False,
         flat_threshold=0.05,
         band=(0.25, 0.5),
         band_rule="both",
@@ -119,6 +117,15 @@ _PRESETS = {
 #: - coarsening to ~3000 aggregates above 5000 faces (fast, and the large-mesh path).
 _PRESETS["default"] = dict(
     _PRESETS["paper"],
+    # Every signal a property of the surface at a fixed scale, not of its
+    # triangles (README "Parts that follow the shape"): curvature from the
+    # edges' dihedral angles averaged over 2 % of sqrt(area); concave creases
+    # also read over 0.6 % of sqrt(area); parts weigh their area, cuts cost
+    # their length, aggregates have equal area. Chosen on the originals and all
+    # four re-triangulations of the first two models of each category (tuning half).
+    curvature_scale=0.02,
+    bend_scale=0.006,
+    volume="area",
     concavity=20.0,
     edge_length=True,
     split_order="cheeger",
@@ -222,7 +229,6 @@ _CHECKS = {
     "curvature_smoothing": _number(0, integer=True),
     "curvature_scale": _number(0, 1),
     "bend_scale": _number(0, 1),
-    "bend_concave": _flag,
     "flat_threshold": _number(0),
     "band": _band,
     "band_rule": _choice("both", "either", "mean", "none"),

@@ -576,7 +576,7 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
             front.split(leaf)
     if n_segments is not None and len(front.leaves) < n_segments:
         smallest = (f"{2 * rule.min_size:g} faces" if size is None
-                    else f"{200 * rule.min_size:.2g} % of the area")
+                    else f"{200 * rule.min_size / float(np.sum(size)):.2g} % of the area")
         raise ParameterError(
             f"could only make {len(front.leaves)} segments of the requested {n_segments} "
             f"(parts smaller than {smallest} are not split)")

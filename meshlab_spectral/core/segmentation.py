@@ -393,7 +393,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
                         edge_length=params["edge_length"], length_unit=length_unit,
                         sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
                         sharp_line=params["sharp_line"] * scale,
-                        bend=(_edge_bend(field_at(params["bend_scale"], params["bend_concave"]), v, links)
+                        bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
                               if params["bend_scale"] else None))
     a = dg.similarity_matrix(links, w, n_faces)
     # The plain length of every link, in the weights' unit: each split's cut
