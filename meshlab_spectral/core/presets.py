@@ -54,6 +54,7 @@ OPTION_DOCS = {
     "coarsen_above": "coarsen only meshes with more faces than this",
     "refine_rounds": "rounds of greedy boundary smoothing after the recursion (0 = off)",
     "min_fragment_fraction": "automatic mode: no part smaller than this fraction of the area (faces with volume=degree)",
+    "one_hierarchy": "one hierarchy for every count: natural cuts first, then forced ones; the automatic mode stops at the first split that is not natural, and a count K gives exactly its level K",
     "explore": "automatic mode: also record the cuts scoring up to this x max_score, for finer levels (1 = none)",
 }
 
@@ -95,6 +96,7 @@ _PRESETS = {
         refine_rounds=0,
         min_fragment_fraction=0.0,
         explore=1.0,
+        one_hierarchy=False,
     ),
 }
 
@@ -155,6 +157,11 @@ _PRESETS["default"] = dict(
     # linked (README "Defects and components"); no development model has any.
     link_components=True,
     explore=2.0,
+    # -k K is level K of the automatic run (the viewer's slider, labels_at(K)):
+    # one hierarchy, natural cuts (score <= 0.2) first, forced ones after, and
+    # one threshold for "natural" in both modes.
+    one_hierarchy=True,
+    forced_score=0.2,
 )
 
 #: CAD-like parts (planes and smooth patches meeting at sharp edges, e.g. the
@@ -263,6 +270,7 @@ _CHECKS = {
     "refine_rounds": _number(0, integer=True),
     "min_fragment_fraction": _number(0, 0.5),
     "explore": _number(1),
+    "one_hierarchy": _flag,
 }
 
 

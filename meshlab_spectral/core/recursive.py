@@ -490,6 +490,7 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         forced_balance: float | None = None, size: ArrayLike | None = None,
                         min_size: float | None = None, mass: ArrayLike | None = None,
                         lengths: SparseMatrix | None = None, explore: float = 1.0,
+                        one_hierarchy: bool = False,
                         stop_rule: str = "skip") -> tuple[Labels, Hierarchy]:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
@@ -527,6 +528,12 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     stop_rule : {"skip", "first"}, automatic mode: pass over a leaf whose best
         cut scores above ``max_score`` and go on with the others, or stop at
         the first such cut in split order (see :func:`_next_split`).
+    one_hierarchy : bool
+        Build the same hierarchy with and without a count: natural cuts
+        (cheapest first) before forced ones, forced cuts in both modes. The
+        automatic mode then stops at the first split that is not natural (forced,
+        a fallback, or scoring above ``max_score``) and keeps the deeper levels,
+        so a run to ``n_segments=K`` gives exactly the automatic run's level K.
     explore : float, automatic mode: after stopping, also record the cuts
         scoring up to ``explore * max_score`` (at most twice the chosen count
         plus two leaves), for finer levels; 1 records nothing more.
@@ -550,13 +557,18 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                    normalize=normalize, balance=balance,
                    min_size=min_faces if min_size is None else min_size,
                    forced_score=forced_score,
-                   forced_balance=forced_balance if n_segments is not None else None)
+                   forced_balance=forced_balance if n_segments is not None or one_hierarchy
+                   else None)
     vol = node_volume(a, volume) if volume is not None else None
     front = Frontier(a, area, vol, nf, rule, warm_start,
                      size=None if size is None else np.asarray(size, np.float64),
                      mass=None if mass is None else np.asarray(mass, np.float64),
                      lengths=None if lengths is None else sp.csr_matrix(lengths, dtype=np.float64))
-    target = n_segments if n_segments is not None else max_segments
+    if one_hierarchy:
+        _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress)
+        target = 0  # grown already
+    else:
+        target = n_segments if n_segments is not None else max_segments
     while len(front.leaves) < target:
         leaf = _next_split(front, split_order, n_segments, max_score, stop_rule)
         if leaf is None:
@@ -564,8 +576,9 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
         front.split(leaf)
         if progress is not None:
             progress(len(front.leaves), n_segments)
-    front.hierarchy.n_chosen = len(front.leaves)
-    if n_segments is None and explore > 1:
+    if not one_hierarchy:
+        front.hierarchy.n_chosen = len(front.leaves)
+    if n_segments is None and explore > 1 and not one_hierarchy:
         # Keep going past the stopping point (cuts up to explore x the threshold):
         # finer levels for labels_at() / labels_at_score() without recomputing.
         limit = min(max(max_segments, 64), 2 * len(front.leaves) + 2)
@@ -583,7 +596,37 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     return front.hierarchy
 
 
-def _next_split(front, split_order, n_segments, max_score, stop_rule="skip"):
+def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress):
+    """Split in count mode (natural cuts first, then forced ones) until ``n_segments``
+    leaves, or, in automatic mode, until a little past the first split that is not
+    natural: the count there (at most ``max_segments``) is the automatic result, the
+    deeper levels are kept for labels_at()."""
+    hier = front.hierarchy
+    goal = n_segments if n_segments is not None else max(max_segments, 64)
+    chosen = None
+    while len(front.leaves) < goal:
+        leaf = _next_split(front, split_order, goal, max_score, forced_last=True)
+        if leaf is None:
+            break
+        c = front.candidate(leaf)
+        natural = c.kind == "component" or (c.kind == "cut" and c.fallback is None
+                                            and c.score <= max_score)
+        if chosen is None and (not natural or len(front.leaves) >= max_segments):
+            chosen = len(front.leaves)
+            if n_segments is None:
+                goal = min(goal, 2 * chosen + 2)  # explore a few levels further
+                if len(front.leaves) >= goal:
+                    break
+        front.split(leaf)
+        if progress is not None:
+            progress(len(front.leaves), n_segments)
+    if n_segments is not None:
+        hier.n_chosen = len(front.leaves)
+    else:
+        hier.n_chosen = chosen if chosen is not None else min(len(front.leaves), max_segments)
+
+
+def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", forced_last=False):
     """The leaf to split next, or None to stop.
 
     Disconnected leaves come first (zero-cost component splits), then the
@@ -599,7 +642,8 @@ def _next_split(front, split_order, n_segments, max_score, stop_rule="skip"):
             return (-front.size_of(leaf), leaf)
         if split_order == "area":
             return (-front.hierarchy.nodes[leaf].area, leaf)
-        return (front.candidate(leaf).ratio, leaf)
+        c = front.candidate(leaf)
+        return ((c.kind == "forced") if forced_last else False, c.ratio, leaf)
 
     order = sorted(front.leaves, key=priority)
     for leaf in [x for x in order if front.disconnected(x)] + order:

@@ -405,8 +405,9 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
 
     # Automatic mode: parts under min_fragment_fraction of the area are not cut
     # off at all (merging them afterwards would change the count of every level).
-    smallest = params["min_fraction"] if n_segments is not None else \
-        max(params["min_fraction"], params["min_fragment_fraction"])
+    # With one hierarchy for every count, both modes share that floor.
+    smallest = params["min_fraction"] if n_segments is not None and not params["one_hierarchy"] \
+        else max(params["min_fraction"], params["min_fragment_fraction"])
     min_faces = max(int(params["min_faces"]), int(np.ceil(smallest * n_faces)), 1)
     min_area = float(smallest)
     if n_segments is not None:
@@ -449,7 +450,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         size=g_area / cell if by_area else None,
         min_size=min_area * total_area / cell if by_area else None,
         mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
-        stop_rule=params["stop_rule"])
+        stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]))
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
