@@ -66,8 +66,11 @@ def deep_model(mid, data_dir, options):
         rows = []
         for t in thresholds:
             if rule == "first":
+                # The first split that is not natural (one hierarchy: forced cuts
+                # come after every natural one).
                 n = next((i for i, s in enumerate(h.splits)
-                          if s.kind != "component" and s.score > t), len(h.splits))
+                          if s.kind == "forced" or (s.kind == "cut" and s.score > t)),
+                         len(h.splits))
                 k = min(n + 1, cap)
                 labels = seg.labels_at(k)
                 rows.append((k, float(np.mean([rand_index_error(labels, r) for r in refs]))))
