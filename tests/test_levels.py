@@ -60,3 +60,41 @@ def test_bad_level_and_pattern_specs_are_usage_errors(sample_path, tmp_path):
         r = run("segment", sample_path, "o.ply", *args, cwd=tmp_path)
         assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr)
     assert not (tmp_path / "o.ply").exists()
+
+
+def _wild_models():
+    """The archive of ../shared/wild's classic models (None when not on this machine)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    archive = os.path.join(here, "..", "..", "shared", "wild", "wild-dev.tar.xz")
+    return archive if os.path.exists(archive) else None
+
+
+def test_a_count_gives_exactly_that_level_of_the_automatic_run(sample_path):
+    # One hierarchy: segment(-k K) must equal labels_at(K) of the automatic run for
+    # every K the automatic run recorded (the viewer's slider shows the same parts).
+    from meshlab_spectral.meshlab.filter import segment_meshset
+
+    auto = segment_meshset(sample_path, None)
+    assert auto.n_levels > auto.n_segments  # finer levels recorded too
+    for k in range(1, auto.n_levels + 1):
+        fixed = segment_meshset(sample_path, k)
+        assert fixed.n_segments == k
+        assert np.array_equal(fixed.labels, auto.labels_at(k)), k
+
+
+@pytest.mark.skipif(_wild_models() is None, reason="../shared/wild is not on this machine")
+@pytest.mark.parametrize("name", ["cow.obj", "spot.obj", "teapot.obj", "alligator.obj",
+                                  "beetle.obj", "fandisk.obj"])
+def test_a_count_gives_the_automatic_level_on_the_classic_models(tmp_path, name):
+    import tarfile
+
+    from meshlab_spectral.meshlab.filter import segment_meshset
+    from meshlab_spectral.meshlab.io import load_mesh_file
+
+    with tarfile.open(_wild_models()) as tar:
+        tar.extract(name, tmp_path, filter="data")
+    loaded = load_mesh_file(str(tmp_path / name))
+    auto = segment_meshset(loaded.meshset, None, face_groups=loaded.face_of_triangle)
+    for k in sorted({2, 3, 5, 8, auto.n_segments} & set(range(1, auto.n_levels + 1))):
+        fixed = segment_meshset(loaded.meshset, k, face_groups=loaded.face_of_triangle)
+        assert np.array_equal(fixed.labels, auto.labels_at(k)), k
