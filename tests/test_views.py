@@ -147,3 +147,27 @@ def test_render_without_polyscope_draws_with_matplotlib_and_leaves_the_backend(c
     assert (matplotlib.get_backend(), plt.get_fignums()) == before
     seen = [hue_matches(png, c) for c in palette(4)]
     assert min(seen[:3]) > 200 and seen[3] < 50, seen
+
+
+def test_a_hostile_name_cannot_break_out_of_the_page_script(chain_mesh, tmp_path):
+    # A file named like '</script><script>...' must stay a string in the page:
+    # no second script element, and the title text is kept (escaped).
+    pytest.importorskip("plotly")
+    from meshlab_spectral.core.segmentation import segment
+    from meshlab_spectral.views.html import write_html
+
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(chain_mesh))
+    v, f = ms.current_mesh().vertex_matrix(), ms.current_mesh().face_matrix()
+    seg = segment(v, f, np.zeros(len(v)), np.zeros(len(v)), 2)
+    evil = "</script><script>document.title='owned'</script><!--"
+    page = tmp_path / "p.html"
+    write_html(v, f, seg, str(page), title=evil, stem=evil)
+    html = page.read_text()
+    assert evil not in html
+    n_scripts = len(re.findall(r"<script", html, flags=re.I))
+    plain = tmp_path / "q.html"
+    write_html(v, f, seg, str(plain), title="chain", stem="chain")
+    assert n_scripts == len(re.findall(r"<script", plain.read_text(), flags=re.I))

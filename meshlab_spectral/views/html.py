@@ -117,6 +117,13 @@ _SAVE_BUTTON = """
 """
 
 
+def _script_json(value):
+    """JSON for inside an inline <script>: '<', '>' and '&' escaped, so a name like
+    '</script><script>...' stays a string and cannot end the script element."""
+    return (json.dumps(value).replace("<", "\\u003c").replace(">", "\\u003e")
+            .replace("&", "\\u0026"))
+
+
 def write_html(vertices, faces, segmentation, path, title=None, up="z", stem="segmentation"):
     """Write the viewer page (plotly.js embedded: works offline), atomically.
 
@@ -127,7 +134,7 @@ def write_html(vertices, faces, segmentation, path, title=None, up="z", stem="se
     stem : str, file name of downloaded levels (``{stem}_{k}.seg``).
     """
     fig = figure(vertices, faces, segmentation, title=title, up=up)
-    script = f"var STEM = {json.dumps(stem)};" + _SAVE_BUTTON
+    script = f"var STEM = {_script_json(stem)};" + _SAVE_BUTTON
 
     def write(tmp):
         fig.write_html(tmp, include_plotlyjs=True, full_html=True, post_script=script,
