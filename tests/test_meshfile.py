@@ -171,3 +171,24 @@ def test_triangle_strips_are_read_as_pymeshlab_reads_them(tmp_path, binary):
     # And the package loads it as a mesh, not as a point cloud.
     loaded = load_mesh_file(str(path))
     assert loaded.meshset.current_mesh().face_number() == len(want)
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_faces_past_the_declared_count_are_refused_not_ignored(tmp_path, binary):
+    # A PLY whose header declares 4 faces fewer than the file holds: pymeshlab
+    # would read the declared ones and drop the rest without a word.
+    v, f = synthetic.uv_sphere(1.0, 8, 12)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, f.astype(np.int32)))
+    good = tmp_path / "good.ply"
+    ms.save_current_mesh(str(good), binary=binary, save_face_color=False,
+                         save_vertex_color=False, save_vertex_normal=False)
+    assert scan_mesh_file(str(good)).problem is None
+    raw = good.read_bytes()
+    n = len(f)
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(raw.replace(b"element face %d" % n, b"element face %d" % (n - 4), 1))
+    problem = scan_mesh_file(str(bad)).problem
+    assert problem is not None and "after the last element" in problem
+    with pytest.raises(MeshError, match="after the last element"):
+        load_mesh_file(str(bad))

@@ -313,6 +313,10 @@ def _ply_ascii(body, elements):
         if len(rows) < count:
             raise ValueError(f"truncated: {len(rows)} of {count} {name} elements")
         row += count
+        if row == sum(e[1] for e in elements) and len(lines) > row:
+            raise ValueError(f"{len(lines) - row} lines after the last element the header "
+                             f"declares (the header's counts are too small: data would be "
+                             f"ignored)")
         if name not in ("vertex", "face", "tristrips"):
             continue
         cols = {}
@@ -363,6 +367,12 @@ def _ply_binary(body, elements, order):
         cols, pos = _ply_binary_lists(buf, pos, count, props, order, name)
         if name in ("vertex", "face", "tristrips"):
             out[name] = cols
+    # A line end or a few padding bytes are harmless; a whole record more is data
+    # the header does not declare (e.g. faces past the declared count).
+    extra = len(buf) - pos
+    if extra >= 8:
+        raise ValueError(f"{extra} bytes after the last element the header declares "
+                         f"(the header's counts are too small: data would be ignored)")
     return out
 
 
