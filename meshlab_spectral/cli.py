@@ -124,6 +124,26 @@ def _jobs_arg(text):
     return n
 
 
+def _threads_arg(text):
+    """Threads: at least 1 and at most the machine's cores (more only oversubscribes)."""
+    n = _jobs_arg(text)
+    cores = os.cpu_count() or 1
+    if n > cores:
+        raise argparse.ArgumentTypeError(f"must be at most the number of cores ({cores}), "
+                                         f"got {n}")
+    return n
+
+
+def _seed_arg(text):
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}")
+    if not 0 <= n < 2 ** 32:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 2**32 - 1, got {n}")
+    return n
+
+
 def _levels_arg(text):
     """``all``, ``A..B`` or ``A,B,C``: which levels of the hierarchy to write."""
     text = text.strip()
@@ -213,8 +233,9 @@ def add_segment_options(p):
                         "or duplicate faces, flipped faces, non-manifold edges) instead of "
                         "segmenting it on a repaired working copy")
     g.add_argument("--repair", action="store_true", help=argparse.SUPPRESS)  # the default now
-    g.add_argument("--seed", type=int, default=0, help="seed of the random start vectors")
-    g.add_argument("--threads", type=_jobs_arg, default=1, metavar="N",
+    g.add_argument("--seed", type=_seed_arg, default=0,
+                   help="seed of the random start vectors (0 to 2**32 - 1)")
+    g.add_argument("--threads", type=_threads_arg, default=1, metavar="N",
                    help="BLAS/OpenMP threads inside the segmentation (1 is fastest for its "
                         "small and sparse solves, and stays fast on a busy machine)")
     g.add_argument("--option", "-o", action="append", type=_option_arg, default=[],
@@ -290,7 +311,7 @@ def _build_parser():
     r.add_argument("--overwrite", action="store_true",
                    help="replace OUT and any file the script's save steps name")
     r.add_argument("--ascii", action="store_true", help="write PLY as text")
-    r.add_argument("--threads", type=_jobs_arg, default=1, metavar="N",
+    r.add_argument("--threads", type=_threads_arg, default=1, metavar="N",
                    help="BLAS/OpenMP threads inside the segmentation steps")
     _add_common(r)
 

@@ -198,3 +198,15 @@ def test_a_misspelt_native_filter_is_refused_even_when_close_to_a_real_one(tmp_p
     assert res.returncode == 4
     assert "line 3: unknown filter 'Remove Duplicate Vertice'" in res.stderr
     assert not (tmp_path / "out.ply").exists() and not (tmp_path / "side.ply").exists()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--threads", "100000"], "at most the number of cores"),
+    (["--seed", "-1"], "between 0 and 2**32 - 1"),
+    (["--seed", str(2 ** 40)], "between 0 and 2**32 - 1"),
+])
+def test_threads_and_seed_out_of_range_are_usage_errors_before_any_work(tmp_path, chain_ply,
+                                                                       args, message):
+    res = run(["segment", chain_ply, "o.ply", *args], tmp_path)
+    assert res.returncode == 2 and message in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "o.ply").exists()
