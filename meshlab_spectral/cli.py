@@ -424,20 +424,59 @@ def _version_text():
     return f"meshlab-spectral {__version__} ({', '.join(parts)})"
 
 
-def _writable_format(ext):
-    """Whether pymeshlab can write files with this extension (probed on a tetrahedron)."""
+_FORMATS = {}
+
+
+def _format_keeps(ext):
+    """What pymeshlab's writer for this extension keeps, probed once per process on a
+    tetrahedron with face colours, written and read back: None if it cannot write
+    it, else a dict with ``faces`` and ``colors`` (bool each)."""
     import tempfile
 
     import pymeshlab
 
+    if ext in _FORMATS:
+        return _FORMATS[ext]
     ms = pymeshlab.MeshSet()
     ms.create_tetrahedron()
+    ms.compute_color_random_per_face()
+    keeps = None
     with tempfile.TemporaryDirectory() as d:
+        probe = os.path.join(d, "probe" + ext)
         try:
-            ms.save_current_mesh(os.path.join(d, "probe" + ext))
+            ms.save_current_mesh(probe)
         except Exception:  # pymeshlab's exception types do not share a base class
-            return False
-    return True
+            pass
+        else:
+            keeps = {"faces": True, "colors": False}
+            try:
+                back = pymeshlab.MeshSet()
+                back.load_new_mesh(probe)
+                m = back.current_mesh()
+                keeps = {"faces": m.face_number() > 0, "colors": bool(m.has_face_color())}
+            except Exception:  # written but not readable back: assume faces, no colours
+                pass
+    _FORMATS[ext] = keeps
+    return keeps
+
+
+def _writable_format(ext):
+    """Whether pymeshlab can write files with this extension (probed on a tetrahedron)."""
+    return _format_keeps(ext) is not None
+
+
+def check_labelled_output(path, seg_path):
+    """A segmented mesh output must hold faces; warn when the labels would survive only
+    as colours (every format but PLY) or not at all, and there is no --seg file."""
+    ext = os.path.splitext(path)[1].lower()
+    keeps = _format_keeps(ext)
+    if keeps is not None and not keeps["faces"]:
+        raise ParameterError(f"cannot write {path}: {ext} files hold points only, so the faces "
+                             "and their segments would be lost; use .ply (or .obj, .off)")
+    if ext != ".ply" and seg_path is None:
+        kept = "as face colours only" if keeps and keeps["colors"] else "at all (not even colours)"
+        print(f"warning: {path}: {ext} files do not keep the segment ids {kept}; use .ply, or "
+              "add --seg FILE for the labels", file=sys.stderr)
 
 
 def check_outputs(outputs, inputs=(), overwrite=False, mesh_outputs=()):
@@ -551,6 +590,7 @@ def cmd_segment(args):
     resolve_options(args.preset, dict(args.option))  # bad options before any work
     out, seg_path, json_path = check_outputs([args.output, args.seg, args.json], [args.input],
                                              args.overwrite, mesh_outputs=[args.output])
+    check_labelled_output(out, seg_path)
     if args.parts:
         check_outputs([], [], args.overwrite, mesh_outputs=[args.parts])
     lm = load_mesh_file(args.input)

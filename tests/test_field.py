@@ -210,3 +210,17 @@ def test_threads_and_seed_out_of_range_are_usage_errors_before_any_work(tmp_path
     res = run(["segment", chain_ply, "o.ply", *args], tmp_path)
     assert res.returncode == 2 and message in res.stderr, res.stderr
     assert "Traceback" not in res.stderr and not (tmp_path / "o.ply").exists()
+
+
+def test_a_point_cloud_output_is_refused_and_a_label_losing_one_warned(tmp_path, chain_ply):
+    res = run(["segment", chain_ply, "o.xyz", "-k", "2"], tmp_path)
+    assert res.returncode == 2 and "points only" in res.stderr, res.stderr
+    assert not (tmp_path / "o.xyz").exists()
+    res = run(["segment", chain_ply, "o.wrl", "-k", "2"], tmp_path)
+    assert res.returncode == 0 and "not even colours" in res.stderr, res.stderr
+    res = run(["segment", chain_ply, "o.stl", "-k", "2"], tmp_path)
+    assert res.returncode == 0 and "as face colours only" in res.stderr, res.stderr
+    res = run(["segment", chain_ply, "p.stl", "-k", "2", "--seg", "p.seg"], tmp_path)
+    assert res.returncode == 0 and "warning" not in res.stderr, res.stderr
+    res = run(["segment", chain_ply, "o.ply", "-k", "2"], tmp_path)
+    assert res.returncode == 0 and "warning" not in res.stderr, res.stderr
