@@ -190,3 +190,19 @@ def test_dask_relative_out_after_a_bad_mesh_lands_in_the_callers_folder(tmp_path
     assert not (tmp_path / "in" / "out").exists()
     man = load_manifest(str(tmp_path / "out" / "x"))
     assert "MeshError" in man["a_garbage.stl"]["error"]
+
+
+@pytest.mark.parametrize("own", [".meshlab-spectral.lock", "manifest.jsonl"])
+def test_a_symlink_planted_in_out_is_refused_not_followed(tmp_path, sample_path, own):
+    from meshlab_spectral.errors import ParameterError
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    make_inputs(src, sample_path, n=1)
+    out.mkdir()
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me\n")
+    os.symlink(target, out / own)
+    with pytest.raises(ParameterError, match="symbolic link"):
+        run_batch(str(src), str(out), PARAMS, jobs=1, fmt="seg")
+    assert target.read_text() == "keep me\n"
+    assert not list(out.glob("*.seg"))

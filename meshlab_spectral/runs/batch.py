@@ -41,6 +41,7 @@ memory limit) are recorded and reported; they never stop the other meshes.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import glob
 import hashlib
@@ -229,6 +230,9 @@ def read_manifest(out_dir):
     man = Manifest()
     if not os.path.lexists(path):
         return man
+    if os.path.islink(path):
+        raise ParameterError(f"{path} is a symbolic link; the batch keeps its manifest as a "
+                             "plain file: remove the link")
     if not os.path.isfile(path):
         raise ParameterError(f"{path} is not a file; move it away to start a new manifest")
     try:
@@ -271,6 +275,29 @@ def _outputs_intact(entry):
     return True
 
 
+def _open_own_file(path, mode):
+    """Open a file the batch owns in OUT (the lock, the manifest) without following a
+    symbolic link planted there (it would send the writes to another file).
+
+    mode : "a+" (lock: read and write, created) or "a" (manifest: append, created).
+    """
+    flags = os.O_CREAT | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    flags |= os.O_RDWR if mode == "a+" else os.O_WRONLY
+    if os.path.islink(path):
+        raise ParameterError(f"{path} is a symbolic link; the batch writes only its own files "
+                             "there: remove the link")
+    try:
+        fd = os.open(path, flags, 0o644)
+    except IsADirectoryError:
+        raise ParameterError(f"{path} is a folder; move it away") from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ParameterError(f"{path} is a symbolic link; the batch writes only its own "
+                                 "files there: remove the link") from None
+        raise ParameterError(f"cannot open {path} ({exc.strerror})") from None
+    return os.fdopen(fd, mode, encoding="utf-8")
+
+
 class BatchLock:
     """Exclusive lock on an output folder for the length of a batch (``flock``)."""
 
@@ -279,7 +306,7 @@ class BatchLock:
         self.fh = None
 
     def __enter__(self):
-        self.fh = open(self.path, "a+")
+        self.fh = _open_own_file(self.path, "a+")
         try:
             fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -394,7 +421,7 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
                     failed_before += 1
                     continue
             todo.append((rel, path, plan[rel], key))
-        log = open(os.path.join(out_dir, MANIFEST), "a", encoding="utf-8")
+        log = _open_own_file(os.path.join(out_dir, MANIFEST), "a")
         finished = [0]
 
         def record(rec):
