@@ -103,6 +103,7 @@ def main():
     ap.add_argument("--preset", default="default")
     ap.add_argument("--auto", action="store_true", help="automatic count instead of the target k")
     ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--only-original", action="store_true", help="skip the variants")
     ap.add_argument("--people", help="a benchmark results.json (its Human row per model): "
                     "the excess over people by face-area ratio")
     ap.add_argument("--ids", default="", help="comma-separated model ids (default: every model)")
@@ -118,7 +119,8 @@ def main():
     tune, hold = split_ids(a.tsv)
     options = dict(a.option)
     folders = {"original": a.psb, **{v: os.path.join(a.variants, v) for v in VARIANTS
-                                     if os.path.isdir(os.path.join(a.variants, v, "off"))}}
+                                     if os.path.isdir(os.path.join(a.variants, v, "off"))
+                                     and not a.only_original}}
     tasks = []
     for name, folder in folders.items():
         for mid, _, k in rows:
@@ -151,6 +153,7 @@ def main():
             lo = np.asarray(res["original", mid]["labels"])[near]
             per[mid][name + "_consistency"] = float(rand_index_error(lo, np.asarray(
                 res[name, mid]["labels"])))
+    k_of = {mid: int(k) for mid, _, k in rows}
     groups = {"tuning": tune, "held-out": hold, "all": [mid for mid, _, _ in rows]}
     report = {"command": "python benchmarks/retriangulation.py " + " ".join(sys.argv[1:]),
               "preset": a.preset, "options": options, "auto": a.auto, "wall_seconds": wall,
@@ -166,6 +169,10 @@ def main():
         entry["mean_over_meshings"] = float(np.mean([np.mean([per[m][n] for n in folders])
                                                      for m in complete])) if complete else None
         entry["n_complete"] = len(complete)
+        ratio = [per[m]["original_n"] / k_of[m] for m in ids if "original_n" in per.get(m, {})]
+        if ratio:
+            ratio = np.asarray(ratio)
+            entry["count_within_1.5x"] = float(np.mean((ratio >= 1 / 1.5) & (ratio <= 1.5)))
         report["groups"][g] = entry
     ratios = {mid: area_ratio(*orig_mesh[mid]) if mid in orig_mesh else
               area_ratio(*_mesh(os.path.join(a.psb, "off", f"{mid}.off"))) for mid in per}
@@ -184,7 +191,10 @@ def main():
             lines.append(f"| {g} ({ri['n']}) | {name} | {ri.get('mean', float('nan')):.3f} | "
                          + (f"{c['median']:.3f} | {100 * c['share_above_0.10']:.0f} % |"
                             if c.get("n") else " | |"))
-        if entry["mean_over_meshings"] is not None:
+        if "count_within_1.5x" in entry:
+            lines.append(f"| {g} | parts on the original within 1.5x of the benchmark's k | "
+                         f"{100 * entry['count_within_1.5x']:.0f} % | | |")
+        if entry["mean_over_meshings"] is not None and len(folders) > 1:
             lines.append(f"| {g} ({entry['n_complete']}) | mean over the original and variants | "
                          f"{entry['mean_over_meshings']:.3f} | | |")
     people = {}
