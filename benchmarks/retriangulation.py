@@ -104,6 +104,8 @@ def main():
     ap.add_argument("--auto", action="store_true", help="automatic count instead of the target k")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--only-original", action="store_true", help="skip the variants")
+    ap.add_argument("--variant-names", default=",".join(VARIANTS),
+                    help="which variants (default: all four)")
     ap.add_argument("--people", help="a benchmark results.json (its Human row per model): "
                     "the excess over people by face-area ratio")
     ap.add_argument("--ids", default="", help="comma-separated model ids (default: every model)")
@@ -118,7 +120,8 @@ def main():
         rows = [r for r in rows if r[0] in keep]
     tune, hold = split_ids(a.tsv)
     options = dict(a.option)
-    folders = {"original": a.psb, **{v: os.path.join(a.variants, v) for v in VARIANTS
+    folders = {"original": a.psb, **{v: os.path.join(a.variants, v)
+                                     for v in a.variant_names.split(",")
                                      if os.path.isdir(os.path.join(a.variants, v, "off"))
                                      and not a.only_original}}
     tasks = []

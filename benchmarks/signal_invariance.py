@@ -8,13 +8,13 @@ reported, per signal and variant (0 = a property of the surface):
 
 - ``si_one_ring``: the shape index from pymeshlab's per-vertex curvatures
   (the paper's input, averaged over each face's corners);
-- ``si_surface``: the shape index of the fixed-scale curvature field the
-  default uses (``curvature_scale``);
+- ``si_surface``: the shape index of the fixed-scale curvature field
+  (``curvature_scale=0.02``);
 - ``concave_edge``: the concavity factor ``exp(-20 theta / pi)`` of the most
   concave edge of each face, from the edges' own dihedral angles (the
-  previous default);
-- ``concave_surface``: the same factor with the default's fixed-scale bend
-  (``bend_scale``: the more concave of the edge's angle and the surface's bend).
+  default);
+- ``concave_surface``: the same factor with the fixed-scale bend
+  (``bend_scale=0.006``: the more concave of the edge's angle and the surface's bend).
 
 Usage::
 
@@ -42,6 +42,8 @@ from meshlab_spectral.meshlab import fileio
 from meshlab_spectral.meshlab.curvature import principal_curvatures
 from meshlab_spectral.meshlab.meshfile import scan_mesh_file
 
+#: The surface-scale option values measured in the README.
+CURVATURE_SCALE, BEND_SCALE = 0.02, 0.006
 SIGNALS = ("si_one_ring", "si_surface", "concave_edge", "concave_surface")
 
 
@@ -54,7 +56,7 @@ def signals(path):
     prep = prepare_mesh(v, f, os.path.basename(path))
     v, f, adj, areas = prep.vertices * prep.scale, prep.faces, prep.adjacency, prep.areas
     total = float(areas.sum())
-    p = PRESETS["default"]
+    p = dict(PRESETS["default"], curvature_scale=CURVATURE_SCALE, bend_scale=BEND_SCALE)
     k1, k2 = principal_curvatures(prep.vertices, f)
     k1, k2 = shp.sort_principal_curvatures(k1 / prep.scale, k2 / prep.scale)
     fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)

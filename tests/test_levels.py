@@ -69,15 +69,19 @@ def _wild_models():
     return archive if os.path.exists(archive) else None
 
 
+#: One hierarchy for every count (an option; README "Parts that follow the shape").
+ONE = {"one_hierarchy": True, "forced_score": 0.2}
+
+
 def test_a_count_gives_exactly_that_level_of_the_automatic_run(sample_path):
     # One hierarchy: segment(-k K) must equal labels_at(K) of the automatic run for
     # every K the automatic run recorded (the viewer's slider shows the same parts).
     from meshlab_spectral.meshlab.filter import segment_meshset
 
-    auto = segment_meshset(sample_path, None)
+    auto = segment_meshset(sample_path, None, **ONE)
     assert auto.n_levels > auto.n_segments  # finer levels recorded too
     for k in range(1, auto.n_levels + 1):
-        fixed = segment_meshset(sample_path, k)
+        fixed = segment_meshset(sample_path, k, **ONE)
         assert fixed.n_segments == k
         assert np.array_equal(fixed.labels, auto.labels_at(k)), k
 
@@ -86,6 +90,7 @@ def test_a_count_gives_exactly_that_level_of_the_automatic_run(sample_path):
 @pytest.mark.parametrize("name", ["cow.obj", "spot.obj", "teapot.obj", "alligator.obj",
                                   "beetle.obj", "fandisk.obj"])
 def test_a_count_gives_the_automatic_level_on_the_classic_models(tmp_path, name):
+    # The same with one hierarchy on the classic models as they are found.
     import tarfile
 
     from meshlab_spectral.meshlab.filter import segment_meshset
@@ -94,7 +99,7 @@ def test_a_count_gives_the_automatic_level_on_the_classic_models(tmp_path, name)
     with tarfile.open(_wild_models()) as tar:
         tar.extract(name, tmp_path, filter="data")
     loaded = load_mesh_file(str(tmp_path / name))
-    auto = segment_meshset(loaded.meshset, None, face_groups=loaded.face_of_triangle)
+    auto = segment_meshset(loaded.meshset, None, face_groups=loaded.face_of_triangle, **ONE)
     for k in sorted({2, 3, 5, 8, auto.n_segments} & set(range(1, auto.n_levels + 1))):
-        fixed = segment_meshset(loaded.meshset, k, face_groups=loaded.face_of_triangle)
+        fixed = segment_meshset(loaded.meshset, k, face_groups=loaded.face_of_triangle, **ONE)
         assert np.array_equal(fixed.labels, auto.labels_at(k)), k

@@ -393,15 +393,14 @@ def test_segmentations_compare_without_raising(chain):
 
 def test_an_automatic_run_is_the_prefix_of_a_deep_run_up_to_the_first_unnatural_cut(sample_path):
     # What benchmarks/auto_rules.py relies on to score thresholds offline: with
-    # one hierarchy, the automatic result is the deep hierarchy's splits up
-    # to (not including) the first split that is not natural (a forced cut, or
-    # a cut scoring above max_score), capped at max_segments parts.
+    # stop_rule="first", the automatic result is the deep hierarchy's splits up
+    # to (not including) the first cut scoring above max_score, capped at
+    # max_segments parts.
     deep = segment_meshset(sample_path, None, max_score=np.inf, explore=1.0, max_segments=40)
     splits = deep.hierarchy.splits
-    assert any(s.kind == "forced" for s in splits)  # the deep run goes past the natural cuts
     for t, cap in ((0.1, 12), (0.2, 12), (0.2, 5), (0.3, 40)):
-        n = next((i for i, s in enumerate(splits)
-                  if s.kind == "forced" or (s.kind == "cut" and s.score > t)), len(splits))
+        n = next((i for i, s in enumerate(splits) if s.kind != "component" and s.score > t),
+                 len(splits))
         auto = segment_meshset(sample_path, None, max_score=t, max_segments=cap)
         expected = min(n + 1, cap)
         assert auto.n_segments == expected, (t, cap)

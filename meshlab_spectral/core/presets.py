@@ -119,15 +119,10 @@ _PRESETS = {
 #: - coarsening to ~3000 aggregates above 5000 faces (fast, and the large-mesh path).
 _PRESETS["default"] = dict(
     _PRESETS["paper"],
-    # Every signal a property of the surface at a fixed scale, not of its
-    # triangles (README "Parts that follow the shape"): curvature from the
-    # edges' dihedral angles averaged over 2 % of sqrt(area); concave creases
-    # also read over 0.6 % of sqrt(area); parts weigh their area, cuts cost
-    # their length, aggregates have equal area. Chosen on the originals and all
-    # four re-triangulations of the first two models of each category (tuning half).
-    curvature_scale=0.02,
-    bend_scale=0.006,
-    volume="area",
+    # The surface-scale signals (curvature_scale, bend_scale, volume="area",
+    # one_hierarchy) are options, not the default: measured on all 190
+    # development models and their four re-triangulations they did not beat
+    # the per-triangle default (README "Parts that follow the shape").
     concavity=20.0,
     edge_length=True,
     split_order="cheeger",
@@ -157,11 +152,6 @@ _PRESETS["default"] = dict(
     # linked (README "Defects and components"); no development model has any.
     link_components=True,
     explore=2.0,
-    # -k K is level K of the automatic run (the viewer's slider, labels_at(K)):
-    # one hierarchy, natural cuts (score <= 0.2) first, forced ones after, and
-    # one threshold for "natural" in both modes.
-    one_hierarchy=True,
-    forced_score=0.2,
 )
 
 #: CAD-like parts (planes and smooth patches meeting at sharp edges, e.g. the

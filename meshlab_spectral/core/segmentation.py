@@ -410,9 +410,11 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         else max(params["min_fraction"], params["min_fragment_fraction"])
     min_faces = max(int(params["min_faces"]), int(np.ceil(smallest * n_faces)), 1)
     min_area = float(smallest)
-    if n_segments is not None:
+    if n_segments is not None and (not params["one_hierarchy"] or n_segments * smallest > 0.5):
         # A requested count must stay reachable: parts may get as small as a
-        # quarter of the average part.
+        # quarter of the average part. With one hierarchy only for counts past
+        # what the floor allows (more than the automatic run ever records, at
+        # most 2 x 12 + 2 levels), so that every recorded level matches -k K.
         min_faces = max(1, min(min_faces, n_faces // (4 * n_segments)))
         min_area = min(min_area, 0.25 / n_segments)
     # Polygons of the input are atomic: the recursion and the clean-up run on the
