@@ -164,6 +164,16 @@ _PRESETS["default"] = dict(
 #: along every feature line (README "Defects and components").
 _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01, sharp_line=2.0)
 
+#: Every signal at a fixed surface scale (README "Parts that follow the shape"):
+#: curvature over 2 % of sqrt(area) from the dihedral angles, concave creases
+#: also read over 0.6 %, parts weighed by area with equal-area aggregates, and
+#: one hierarchy (-k K is level K of the automatic run). Measured on the 190
+#: development models: far steadier than the default where one region is
+#: refined (local copies: 15 % of models change parts, default 34 %), worse on
+#: the originals (0.107 vs 0.102 at target k, 0.143 vs 0.119 automatic).
+_PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
+                           volume="area", one_hierarchy=True, forced_score=0.2)
+
 #: Read-only: a preset's values never change at run time (``paper`` never
 #: changes at all); pass options to override them.
 PRESETS = MappingProxyType({name: MappingProxyType(values) for name, values in _PRESETS.items()})
