@@ -32,7 +32,7 @@ OPTION_DOCS = {
     "sharp_weight": "factor on the similarity of a sharp CAD crease",
     "sharp_line": "a sharp crease counts only on a line of sharp edges at least this long, in average radii of the surface (0 = every sharp edge)",
     "edge_length": "weight pairs by the shared edge's length",
-    "volume": "what a part weighs: degree (weighted degree, the paper) | area (surface area: embedding mass, sweep volume, minimum part, scores; cut lengths in average radii)",
+    "volume": "what a part weighs: degree (weighted degree, the paper) | area (surface area: embedding mass, sweep volume, minimum part, scores, equal-area aggregates; lengths in a fixed fraction of sqrt(area))",
     "balance": "exponent p of cut / (min vol^p * total^(1-p)); 1 = normalized Cheeger ratio",
     "n_vectors": "eigenvectors in the embedding (2 = one 2-way cut)",
     "normalize_rows": "Ng-Jordan-Weiss row normalisation of the embedding",
@@ -54,7 +54,7 @@ OPTION_DOCS = {
     "coarsen_above": "coarsen only meshes with more faces than this",
     "refine_rounds": "rounds of greedy boundary smoothing after the recursion (0 = off)",
     "min_fragment_fraction": "automatic mode: no part smaller than this fraction of the area (faces with volume=degree)",
-    "one_hierarchy": "one hierarchy for every count: natural cuts first, then forced ones; the automatic mode stops at the first split that is not natural, and a count K gives exactly its level K",
+    "one_hierarchy": "one hierarchy for every count: natural cuts first, then forced ones; the automatic mode stops at the first split that is not natural (stop_rule is not read), and a count K gives exactly its level K",
     "explore": "automatic mode: also record the cuts scoring up to this x max_score, for finer levels (1 = none)",
 }
 

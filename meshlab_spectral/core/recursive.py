@@ -566,9 +566,22 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                      lengths=None if lengths is None else sp.csr_matrix(lengths, dtype=np.float64))
     if one_hierarchy:
         _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress)
-        target = 0  # grown already
     else:
-        target = n_segments if n_segments is not None else max_segments
+        _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore,
+              progress)
+    if n_segments is not None and len(front.leaves) < n_segments:
+        smallest = (f"{2 * rule.min_size:g} faces" if size is None
+                    else f"{200 * rule.min_size / float(np.sum(size)):.2g} % of the area")
+        raise ParameterError(
+            f"could only make {len(front.leaves)} segments of the requested {n_segments} "
+            f"(parts smaller than {smallest} are not split)")
+    return front.hierarchy
+
+
+def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore, progress):
+    """Split until ``n_segments`` leaves or the stopping rule; in automatic mode then
+    record finer levels (cuts up to ``explore`` x the threshold)."""
+    target = n_segments if n_segments is not None else max_segments
     while len(front.leaves) < target:
         leaf = _next_split(front, split_order, n_segments, max_score, stop_rule)
         if leaf is None:
@@ -576,9 +589,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
         front.split(leaf)
         if progress is not None:
             progress(len(front.leaves), n_segments)
-    if not one_hierarchy:
-        front.hierarchy.n_chosen = len(front.leaves)
-    if n_segments is None and explore > 1 and not one_hierarchy:
+    front.hierarchy.n_chosen = len(front.leaves)
+    if n_segments is None and explore > 1:
         # Keep going past the stopping point (cuts up to explore x the threshold):
         # finer levels for labels_at() / labels_at_score() without recomputing.
         limit = min(max(max_segments, 64), 2 * len(front.leaves) + 2)
@@ -587,13 +599,6 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
             if leaf is None:
                 break
             front.split(leaf)
-    if n_segments is not None and len(front.leaves) < n_segments:
-        smallest = (f"{2 * rule.min_size:g} faces" if size is None
-                    else f"{200 * rule.min_size / float(np.sum(size)):.2g} % of the area")
-        raise ParameterError(
-            f"could only make {len(front.leaves)} segments of the requested {n_segments} "
-            f"(parts smaller than {smallest} are not split)")
-    return front.hierarchy
 
 
 def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress):

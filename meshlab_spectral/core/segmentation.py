@@ -335,23 +335,23 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     # Curvatures (1 / length) in the units of the scaled mesh.
     k1, k2 = shp.sort_principal_curvatures(k1 / unit, k2 / unit)
     total_area = float(areas.sum())
-    fields = {}
+    theta_edges = None
 
     def field_at(fraction, concave=False):
         # The curvature of the surface at a fixed scale (a fraction of
         # sqrt(area)), from every edge's dihedral angle: independent of how the
         # surface is triangulated (see surface_scale). ``concave``: from the
         # concave edges alone, so nearby convex bends cannot cancel a crease.
-        if (fraction, concave) not in fields:
+        nonlocal theta_edges
+        if theta_edges is None:
             theta_edges = dg.dihedral_angles(v, f, adj)
-            if concave:
-                theta_edges = np.minimum(theta_edges, 0.0)
-            fields[fraction, concave] = ss.surface_curvature(
-                v, f, adj.edges, theta_edges, fraction * np.sqrt(total_area), areas=areas)
-        return fields[fraction, concave]
+        angles = np.minimum(theta_edges, 0.0) if concave else theta_edges
+        return ss.surface_curvature(v, f, adj.edges, angles, fraction * np.sqrt(total_area),
+                                    areas=areas)
 
     if params["curvature_scale"]:
-        fk1, fk2 = field_at(params["curvature_scale"]).k1, field_at(params["curvature_scale"]).k2
+        field = field_at(params["curvature_scale"])
+        fk1, fk2 = field.k1, field.k2
     else:
         fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
     if params["curvature_smoothing"]:
@@ -372,17 +372,17 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     else:
         links = dg.manifold_links(v, adj)
     # volume="area": parts weigh their surface area everywhere (the embedding's
-    # mass, the sweep's volume, the minimum part, the scores) and cut lengths are
-    # in average radii: nothing depends on how many triangles cover a region.
+    # mass, the sweep's volume, the minimum part, the scores): nothing depends on
+    # how many triangles cover a region.
     by_area = params["volume"] == "area"
     edge = links.kind == dg.EDGE
     # Lengths are measured in ``length_unit``. With volume="area" that is the
     # edge of a virtual equilateral triangle of area ``cell`` (a fixed fraction
     # of the surface, never the mesh's own triangles), and a face weighs what
     # such triangles would (size = area / cell, volume = 3 area / cell, the
-    # degree of a face of an evenly meshed surface): the cut statistics then
-    # take the same values as the degree model's on an evenly meshed surface
-    # (the cell's size cancels out of every score), so the thresholds carry over,
+    # degree of a face of an evenly meshed surface): the cut statistics are then
+    # in the degree model's units (within ~15 % on an evenly meshed torus; the
+    # cell's size cancels out of every score), so the thresholds carry over,
     # while nothing depends on where the triangles are small.
     cell = total_area * 1e-4
     length_unit = np.sqrt(4 * cell / np.sqrt(3)) if by_area else \
