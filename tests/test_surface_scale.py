@@ -154,3 +154,36 @@ def test_equal_area_coarsening_ignores_where_triangles_are_small():
     assert share_of_fine_half(False) > 0.35
     # The fine half holds 1/17 of the area.
     assert share_of_fine_half(True) < 0.2
+
+
+def test_area_model_scores_are_in_the_face_count_models_units():
+    # On an evenly meshed torus the area model's cut scores must be of the same size as
+    # the face-count model's (so the thresholds carry over); the earlier area model's
+    # were an order of magnitude larger.
+    from meshlab_spectral.core.segmentation import segment
+
+    v, f, _ = synthetic.torus(3.0, 1.0, 120, 40)
+    z = np.zeros(len(v))
+    scores = {vol: [s.score for s in segment(v, f, z, z, 3, volume=vol, curvature_scale=0.02,
+                                              coarsen=0, refine_rounds=0).hierarchy.splits]
+              for vol in ("degree", "area")}
+    for a, d in zip(scores["area"], scores["degree"]):
+        assert 0.75 < a / d < 1.25, scores
+
+
+def test_concavity_reads_the_more_concave_of_the_edge_angle_and_the_bend():
+    from meshlab_spectral.core.dual_graph import edge_weights, face_adjacency
+
+    # Two triangles folded along their shared edge: convex by 0.2 rad.
+    h = np.tan(0.1)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, -h], [0.5, -1, -h]], float)
+    f = np.array([[0, 1, 2], [1, 0, 3]])
+    adj = face_adjacency(f)
+    plain = edge_weights(v, f, adj, np.full(2, np.nan), si_rule=None, concavity=20.0)
+    assert plain[0] == pytest.approx(1.0)  # convex, no convexity factor
+    bent = edge_weights(v, f, adj, np.full(2, np.nan), si_rule=None, concavity=20.0,
+                        bend=np.array([-0.5]))
+    assert bent[0] == pytest.approx(np.exp(-20 * 0.5 / np.pi))
+    nan = edge_weights(v, f, adj, np.full(2, np.nan), si_rule=None, concavity=20.0,
+                       bend=np.array([np.nan]))
+    assert nan[0] == pytest.approx(plain[0])
