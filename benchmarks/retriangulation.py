@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, os.path.dirname(__file__))
 from split import split_ids  # noqa: E402
+from tessellation import area_ratio  # noqa: E402
 
 from meshlab_spectral.cli import _option_arg  # noqa: E402
 from meshlab_spectral.evaluation.benchmark import read_table  # noqa: E402
@@ -76,12 +77,6 @@ def segment_model(folder, mid, k, preset, options, auto):
                         for r in refs]))
     return {"labels": seg.labels.tolist(), "RI_error": ri, "n_segments": seg.n_segments,
             "seconds": seconds}
-
-
-def area_ratio(v, f):
-    a = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-    lo, hi = np.percentile(a, [10, 90])
-    return float(hi / max(lo, 1e-300))
 
 
 def _summ(x):
