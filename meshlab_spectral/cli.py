@@ -573,6 +573,24 @@ def segmentation_summary(seg, path=None):
     }
 
 
+def _check_parts_pattern(pattern, input_path, outputs):
+    """Refuse, before any work, a --parts pattern that would write over the input or another output.
+
+    The number of parts is not known yet, so the test is whether the pattern could produce the
+    path for any segment number.
+    """
+    from .meshlab.mlx import pattern_could_write
+
+    stem = os.path.splitext(os.path.basename(input_path))[0]
+    folder, name = os.path.split(os.path.abspath(pattern))
+    for what, path in [("the input", input_path)] + [("another output", o) for o in outputs if o]:
+        real = os.path.realpath(os.path.abspath(path))
+        if os.path.dirname(real) == os.path.realpath(folder) and \
+                pattern_could_write(name, stem, os.path.basename(real)):
+            raise ParameterError(f"--parts {pattern!r} would write {path}, which is {what}; "
+                                 "give the part files their own names")
+
+
 def _segment_kwargs(args):
     return dict(preset=args.preset, curvature_method=args.curvature, repair=not args.strict,
                 seed=args.seed, threads=args.threads, **dict(args.option))
@@ -593,6 +611,7 @@ def cmd_segment(args):
     check_labelled_output(out, seg_path)
     if args.parts:
         check_outputs([], [], args.overwrite, mesh_outputs=[args.parts])
+        _check_parts_pattern(args.parts, args.input, [out, seg_path, json_path])
     lm = load_mesh_file(args.input)
     for note in lm.notes:
         log.info("%s: %s", args.input, note)
@@ -611,7 +630,8 @@ def cmd_segment(args):
         stem = os.path.splitext(os.path.basename(args.input))[0]
         part_paths = [os.path.abspath(fill_pattern(args.parts, i, stem))
                       for i in range(len(res.layer_ids))]
-        check_outputs(part_paths + [out], [args.input], args.overwrite)
+        check_outputs(part_paths + [o for o in (out, seg_path, json_path) if o], [args.input],
+                      args.overwrite)
     levels = _resolve_levels(args.levels, seg.n_levels) if args.levels else []
     columns = [lm.input_labels(seg.labels_at(k)) for k in levels]
     save = _save_options(out, args)

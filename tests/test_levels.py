@@ -103,3 +103,30 @@ def test_a_count_gives_the_automatic_level_on_the_classic_models(tmp_path, name)
     for k in sorted({2, 3, 5, 8, auto.n_segments} & set(range(1, auto.n_levels + 1))):
         fixed = segment_meshset(loaded.meshset, k, face_groups=loaded.face_of_triangle, **ONE)
         assert np.array_equal(fixed.labels, auto.labels_at(k)), k
+
+
+def test_parts_that_would_replace_another_output_are_refused_before_any_work(sample_path,
+                                                                             tmp_path):
+    # --parts 'q{i}.ply' --json q1.ply used to replace part 1 with the JSON (and --seg r0.ply
+    # part 0), exit 0; the collision is known from the pattern before the number of parts is.
+    shutil.copy(sample_path, tmp_path / "p3.ply")
+    cases = [("o.ply", "--parts", "q{i}.ply", "--json", "q1.ply"),
+             ("o.ply", "--parts", "r{i}.ply", "--seg", "r0.seg".replace(".seg", ".ply")),
+             ("s7.ply", "--parts", "s{i}.ply"),
+             ("o.ply", "--parts", "p{i}.ply", "--overwrite")]  # the input, even with --overwrite
+    for args in cases:
+        r = run("segment", "p3.ply", *args, cwd=tmp_path)
+        assert r.returncode == 2 and "would write" in r.stderr, (args, r.stderr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p3.ply"]
+
+
+def test_pattern_could_write_matches_exactly_the_names_fill_pattern_makes():
+    from meshlab_spectral.meshlab.mlx import fill_pattern, pattern_could_write
+
+    for pattern, stem in (("q{i}.ply", "x"), ("{stem}_{i}.ply", "a b"), ("{i}_{stem}_{i}.obj", "m")):
+        for i in (0, 7, 12):
+            assert pattern_could_write(pattern, stem, fill_pattern(pattern, i, stem))
+    assert not pattern_could_write("q{i}.ply", "x", "q01.ply")  # fill_pattern never pads
+    assert not pattern_could_write("q{i}.ply", "x", "q.ply")
+    assert not pattern_could_write("{i}_{stem}_{i}.obj", "m", "1_m_2.obj")
+    assert not pattern_could_write("q{i}.ply", "x", "qa.ply")

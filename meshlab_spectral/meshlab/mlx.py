@@ -421,8 +421,24 @@ def check_pattern(pattern: str) -> str:
 
 def fill_pattern(pattern: str, i: int, stem: str) -> str:
     """The file name of segment ``i``: plain substitution, no format mini-language."""
-    safe = re.sub(r"[^\w.-]", "_", os.path.basename(stem)) or "mesh"
-    return pattern.replace("{i}", str(int(i))).replace("{stem}", safe)
+    return pattern.replace("{i}", str(int(i))).replace("{stem}", _safe_stem(stem))
+
+
+def _safe_stem(stem: str) -> str:
+    return re.sub(r"[^\w.-]", "_", os.path.basename(stem)) or "mesh"
+
+
+def pattern_could_write(pattern: str, stem: str, path: str) -> bool:
+    """Whether ``fill_pattern(pattern, i, stem)`` is ``path`` for some segment ``i >= 0``.
+
+    Known before the number of parts is: lets a caller refuse a collision between the
+    part files and its other outputs before any work.
+    """
+    filled = re.escape(pattern.replace("{stem}", _safe_stem(stem))).replace(
+        re.escape("{i}"), "([0-9]+)")
+    match = re.fullmatch(filled, path)
+    return bool(match) and all(str(int(g)) == g for g in match.groups()) \
+        and len(set(match.groups())) == 1
 
 
 def _check_segment_step(step, errors):
