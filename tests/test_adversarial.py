@@ -190,6 +190,31 @@ def check_script_saves_through_a_symlinked_folder(t, r):
     assert "outside the output folder" in r.stderr and not (t / "elsewhere" / "x.seg").exists()
 
 
+def case_native_filter_writes_outside_out_with_a_string_type(t):
+    # pymeshlab's own recording of NXS Build typed output_file RichString; pymeshlab takes the
+    # value by the parameter's real type (a file to write), so the rules must too.
+    args = _script_case(t, ' <filter name="NXS Build">\n'
+                        '  <Param name="input_file" type="RichString" value="../in.ply"/>\n'
+                        f'  <Param name="output_file" type="RichString" value="{t / "evil.nxs"}"/>\n'
+                        ' </filter>')
+    return args
+
+
+def check_native_filter_writes_outside_out_with_a_string_type(t, r):
+    assert "outside the output folder" in r.stderr and "line 5" in r.stderr, r.stderr
+    assert not (t / "evil.nxs").exists() and not (t / "work" / "out.ply").exists()
+
+
+def case_native_filter_reads_a_missing_file(t):
+    return _script_case(t, ' <filter name="Set Texture">\n'
+                        '  <Param name="textName" type="RichOpenFile" value="nope.png"/>\n'
+                        ' </filter>')
+
+
+def check_native_filter_reads_a_missing_file(t, r):
+    assert "does not exist" in r.stderr and "nope.png" in r.stderr, r.stderr
+
+
 def case_script_saves_over_an_existing_file(t):
     args = _script_case(t, SEGMENT_4 + ' <filter name="Save Segmentation Labels">\n'
                         '  <Param name="FileName" value="keep.seg"/>\n </filter>')
@@ -560,6 +585,10 @@ CASES = [
      check_script_native_parameter_without_type),
     ("bad script values fail before any write", case_script_bad_values_fail_before_any_write, 4,
      check_script_bad_values_fail_before_any_write),
+    ("native file parameter typed RichString", case_native_filter_writes_outside_out_with_a_string_type,
+     4, check_native_filter_writes_outside_out_with_a_string_type),
+    ("native RichOpenFile that does not exist", case_native_filter_reads_a_missing_file, 4,
+     check_native_filter_reads_a_missing_file),
     ("script side output exists", case_script_side_output_exists, 4, check_script_side_output_exists),
     ("mesh problem inside a script", case_mesh_problem_inside_a_script_is_a_mesh_error, 3,
      check_mesh_problem_inside_a_script_is_a_mesh_error),

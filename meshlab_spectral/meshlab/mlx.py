@@ -236,6 +236,32 @@ def _pymeshlab_knows(gui_name, timeout=30.0):
 _BOOL = {"true": True, "false": False, "1": True, "0": False}
 
 
+#: MeshLab's type names of file parameters (``RichFileOpen`` is the C++ class's older
+#: spelling; MeshLab and pymeshlab write ``RichOpenFile`` in scripts).
+OPEN_TYPES = ("RichOpenFile", "RichFileOpen")
+SAVE_TYPES = ("RichSaveFile", "RichFileSave")
+
+#: The native parameters that name files, by pymeshlab filter and parameter name, with the
+#: type pymeshlab runs them by whatever type a script writes (pymeshlab takes a value by the
+#: parameter's own type: ``NXS Build``'s ``output_file`` written as ``RichString`` still writes
+#: that file). Read from MeshLab's filter sources of the installed pymeshlab (``RichFileOpen`` /
+#: ``RichFileSave`` parameters, and the ``RichString`` ones its code opens or writes as a file);
+#: ``tests/test_mlx_files.py`` checks the table against pymeshlab's own recording where a
+#: filter can run on a probe mesh.
+NATIVE_FILE_PARAMS = {
+    ("nxs_build", "input_file"): "RichOpenFile",
+    ("nxs_build", "output_file"): "RichSaveFile",
+    ("nxs_compress", "input_file"): "RichOpenFile",
+    ("nxs_compress", "output_file"): "RichSaveFile",
+    ("save_snapshot", "imagefilename"): "RichSaveFile",
+    ("set_texture_per_mesh", "textname"): "RichOpenFile",
+    ("load_active_raster_cameras", "importfile"): "RichOpenFile",
+    ("save_active_raster_cameras", "newname"): "RichSaveFile",
+    ("compute_color_from_scalar_using_transfer_function_per_vertex", "csvfilename"):
+        "RichOpenFile",
+}
+
+
 #: Types whose value MeshLab writes as several attributes instead of ``value``.
 _COMPOUND = {
     "RichPosition": ("x", "y", "z"), "RichDirection": ("x", "y", "z"),
@@ -279,11 +305,11 @@ def _check_value(step, pname, attrs, ptype, base_dir, errors):
         elif ptype in ("RichPosition", "RichDirection", "RichPoint3f"):
             if len([float(x) for x in value.replace(",", " ").split()]) != 3:
                 raise ValueError("expected three numbers")
-        elif ptype == "RichFileOpen":
+        elif ptype in OPEN_TYPES:
             path = value if os.path.isabs(value) else os.path.join(base_dir, value)
             if not os.path.exists(path):
                 raise ValueError(f"file {path} does not exist")
-        elif ptype == "RichSaveFile":
+        elif ptype in SAVE_TYPES:
             if not value:
                 raise ValueError("empty file name")
     except ValueError as exc:
@@ -526,6 +552,7 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
                                   f"{pname!r} has no type attribute")
                 else:
                     _check_value(step, pname, attrs, attrs["type"], base_dir, errors)
+                    _bind_file_value(attrs, rules, base_dir, errors)
             step.xml = _serialize(step)
             continue
         if native is None:
@@ -553,20 +580,34 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
                               f"has no type attribute (pymeshlab would silently ignore its value); "
                               f"add type=\"{_rich_type_of(default)}\" as MeshLab writes it")
                 continue
+            real_type = NATIVE_FILE_PARAMS.get((native, py))
+            if real_type and attrs["type"] != real_type:
+                # The parameter's own type decides what pymeshlab does with the value,
+                # not the type the script claims: check it (and write it) as what it is.
+                attrs["type"] = real_type
             _check_value(step, pname, attrs, attrs["type"], base_dir, errors)
-            # pymeshlab would resolve relative names against the working directory:
-            # give it the absolute path the rules checked.
-            if attrs["type"] == "RichSaveFile" and attrs.get("value"):
-                try:
-                    attrs["value"] = rules.check(attrs["value"], f"line {attrs['line']}")
-                except ScriptError as exc:
-                    errors.append(str(exc))
-            elif attrs["type"] == "RichFileOpen" and attrs.get("value"):
-                attrs["value"] = _resolve(attrs["value"], base_dir)
+            _bind_file_value(attrs, rules, base_dir, errors)
         step.xml = _serialize(step)
     if errors:
         raise ScriptError(f"{path}: {len(errors)} problem(s), nothing was run:\n  " + "\n  ".join(errors))
     return FilterScript(path, steps, base_dir, overwrite)
+
+
+def _bind_file_value(attrs, rules, base_dir, errors):
+    """A native file parameter's value as the absolute path pymeshlab will use.
+
+    pymeshlab would resolve a relative name against the working directory; it is given
+    the path the write rules checked (outputs) or resolved against ``base_dir`` (inputs).
+    """
+    if not attrs.get("value"):
+        return
+    if attrs["type"] in SAVE_TYPES:
+        try:
+            attrs["value"] = rules.check(attrs["value"], f"line {attrs['line']}")
+        except ScriptError as exc:
+            errors.append(str(exc))
+    elif attrs["type"] in OPEN_TYPES:
+        attrs["value"] = _resolve(attrs["value"], base_dir)
 
 
 def _check_package_step(step, base_dir, rules, errors):
@@ -710,12 +751,17 @@ def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike |
                 stem = os.path.splitext(ms.current_mesh().label() or "mesh")[0]
                 names = [rules.check(fill_pattern(pattern, k, stem), f"line {step.line}")
                          for k in range(len(last.layer_ids))]
-                try:
-                    for layer, out in zip(last.layer_ids, names):
-                        ms.set_current_mesh(layer)
-                        save_meshset(ms, out, overwrite=overwrite)
-                finally:
-                    ms.set_current_mesh(current)
+                # Every layer goes into the folder checked above, even if that folder's path is
+                # replaced (by a link elsewhere) while the layers are written: each is written
+                # relative to one handle of the folder, opened once.
+                with _folder_handle(os.path.dirname(names[0])) as folder:
+                    try:
+                        for layer, out in zip(last.layer_ids, names):
+                            ms.set_current_mesh(layer)
+                            save_meshset(ms, os.path.join(folder, os.path.basename(out)),
+                                         overwrite=overwrite)
+                    finally:
+                        ms.set_current_mesh(current)
                 outputs.append(names)
         except ScriptError as exc:
             raise ScriptError(f"{where}: {exc}") from None
@@ -731,6 +777,32 @@ def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike |
         if progress is not None:
             progress(i + 1, len(script.steps))
     return outputs
+
+
+class _folder_handle:
+    """A path that names one folder for as long as the block runs, whatever its name comes to.
+
+    On Linux, ``/proc/self/fd/N`` of a descriptor of the folder: paths below it resolve through
+    the descriptor, not through the folder's name. Elsewhere the folder's own path (checked
+    once, so a swap during the block is not caught there).
+    """
+
+    def __init__(self, folder):
+        self.folder = folder
+        self.fd = None
+
+    def __enter__(self):
+        self.fd = os.open(self.folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        anchor = f"/proc/self/fd/{self.fd}"
+        try:
+            same = os.path.samefile(anchor, self.folder)
+        except OSError:
+            same = False
+        return anchor if same else self.folder
+
+    def __exit__(self, *exc):
+        os.close(self.fd)
+        return False
 
 
 def _run_native(ms, step):
