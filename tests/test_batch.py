@@ -206,3 +206,25 @@ def test_a_symlink_planted_in_out_is_refused_not_followed(tmp_path, sample_path,
         run_batch(str(src), str(out), PARAMS, jobs=1, fmt="seg")
     assert target.read_text() == "keep me\n"
     assert not list(out.glob("*.seg"))
+
+
+def test_a_hand_edited_record_cannot_drop_an_input(tmp_path, sample_path, capsys):
+    # A record whose output points at another input made the batch treat that input as one
+    # of its own outputs and skip it without a word; such records are reported, ignored and
+    # dropped at compaction, and every input is segmented.
+    src = make_inputs(tmp_path / "in", sample_path, 3)
+    out = tmp_path / "out"
+    out.mkdir()
+    forged = {"input": "m0.ply", "source": str(src / "m0.ply"), "key": "x", "status": "done",
+              "outputs": [{"path": str(src / "m1.ply"), "size": 1, "sha256": "0"}]}
+    no_source = {"input": "ghost.ply", "status": "failed", "error": "?"}
+    (out / "manifest.jsonl").write_text(json.dumps(forged) + "\n" + json.dumps(no_source) + "\n")
+    s = run_batch(str(src), str(out), PARAMS, jobs=1, fmt="seg")
+    assert (s.done, s.total) == (3, 3)
+    assert any("outside" in p for p in s.problems) and any("no absolute source" in p
+                                                           for p in s.problems)
+    lines = (out / "manifest.jsonl").read_text().splitlines()
+    assert sorted(json.loads(x)["input"] for x in lines) == ["m0.ply", "m1.ply", "m2.ply"]
+    # the batch's own records pass its own check: a rerun skips everything, no warning
+    again = run_batch(str(src), str(out), PARAMS, jobs=1, fmt="seg")
+    assert (again.done, again.skipped, again.problems) == (0, 3, [])

@@ -31,7 +31,10 @@ input whose last record is ``done`` with the same key and whose outputs
 still have their recorded size and hash; everything else (new, changed,
 interrupted, outputs edited or deleted) is redone; ``failed`` inputs with an
 unchanged key are skipped unless ``retry_failed``. Unreadable lines (a
-batch killed mid-write) are skipped and reported; a manifest that cannot
+batch killed mid-write) are skipped and reported, and so are records the
+batch cannot have written (no absolute source path, or an output outside
+OUT: a hand edit pointing an output at another input would otherwise make
+that input look produced); compaction drops both. A manifest that cannot
 be read at all is an error, never silently dropped.
 
 Failures (unreadable file, no faces, crash inside pymeshlab, time limit,
@@ -226,6 +229,7 @@ def read_manifest(out_dir):
     ------
     ParameterError when the manifest exists but is not a readable file.
     """
+    out_dir = os.path.abspath(out_dir)
     path = os.path.join(out_dir, MANIFEST)
     man = Manifest()
     if not os.path.lexists(path):
@@ -252,8 +256,34 @@ def read_manifest(out_dir):
                 and rec.get("status") in ("done", "failed")):
             man.problems.append(f"{MANIFEST} line {i}: not a mesh record, ignored")
             continue
+        why = _foreign(rec, out_dir)
+        if why:
+            man.problems.append(f"{MANIFEST} line {i}: {why}; not written by a batch into this "
+                                f"folder, ignored (and dropped when the manifest is compacted)")
+            continue
         man.entries[rec["input"]] = rec
     return man
+
+
+def _foreign(rec, out_dir):
+    """Why a record cannot be one this batch wrote into ``out_dir`` ('' if it can be).
+
+    A batch writes only inside OUT and records the absolute path of the input it read: a
+    record with an output elsewhere (a hand edit pointing at another input would make the
+    batch skip that input as "produced") or without its source is not one of its records.
+    """
+    source = rec.get("source")
+    if not (isinstance(source, str) and os.path.isabs(source)):
+        return "no absolute source path"
+    if rec["status"] == "done":
+        outs = rec.get("outputs")
+        if not isinstance(outs, list) or not all(isinstance(o, dict)
+                                                and isinstance(o.get("path"), str) for o in outs):
+            return "outputs are not a list of files"
+        for o in outs:
+            if not _inside(os.path.abspath(o["path"]), out_dir):
+                return f"output {o['path']} is outside {out_dir}"
+    return ""
 
 
 def load_manifest(out_dir):
@@ -408,7 +438,7 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
             try:
                 key = task_key(path, params)
             except OSError as exc:
-                fresh.append({"input": rel, "status": "failed", "key": None,
+                fresh.append({"input": rel, "source": path, "status": "failed", "key": None,
                               "error": f"cannot read: {exc.strerror or exc}"})
                 continue
             entry = manifest.entries.get(rel, {})
