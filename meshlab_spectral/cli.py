@@ -29,7 +29,7 @@ import time
 
 from . import __version__
 from .core.presets import DEFAULT_PRESET, OPTION_DOCS, PRESETS
-from .errors import MeshError, ParameterError, ScriptError
+from .errors import InputNotFoundError, MeshError, ParameterError, ScriptError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_MESH, EXIT_SCRIPT, EXIT_EXISTS = 0, 1, 2, 3, 4, 5
 EXIT_INTERRUPTED = 130
@@ -100,7 +100,7 @@ def _segments_arg(text):
 
 def _positive_or_none(what):
     def parse(text):
-        if text.lower() in ("none", "off", "0"):
+        if text.lower() in ("none", "off"):
             return None
         try:
             x = float(text)
@@ -108,8 +108,10 @@ def _positive_or_none(what):
             raise argparse.ArgumentTypeError(f"must be a positive number of {what} or 'none', "
                                              f"got {text!r}")
         if not (x > 0 and x != float("inf")):
-            raise argparse.ArgumentTypeError(f"must be a positive number of {what} or 'none', "
-                                             f"got {text!r}")
+            # 0 is refused, not read as "no limit": a limit of 0 is what a user types by
+            # mistake, and running without one is only ever asked for by name.
+            raise argparse.ArgumentTypeError(f"must be a positive number of {what}, or 'none' "
+                                             f"for no limit, got {text!r}")
         return x
     return parse
 
@@ -877,6 +879,9 @@ def main(argv=None):
     except FileExistsError as exc:
         print(f"meshlab-spectral: error: {exc}", file=sys.stderr)
         return EXIT_EXISTS
+    except InputNotFoundError as exc:
+        print(f"meshlab-spectral: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except MeshError as exc:
         print(f"meshlab-spectral: bad input: {exc}", file=sys.stderr)
         return EXIT_MESH

@@ -11,6 +11,10 @@ class MeshError(ValueError):
     """The input mesh cannot be segmented as given (bad geometry or topology)."""
 
 
+class InputNotFoundError(MeshError):
+    """The input mesh file does not exist or is a folder (the CLI's usage error, exit 2)."""
+
+
 class ParameterError(ValueError):
     """A segmentation parameter is out of range or unknown."""
 

@@ -428,6 +428,23 @@ def check_bad_limit(t, r):
     assert "must be a positive number" in r.stderr and not (t / "out").exists()
 
 
+def case_missing_input_is_a_usage_error(t):
+    return ["segment", "nope.ply", "out.ply"], t, None
+
+
+def check_missing_input_is_a_usage_error(t, r):
+    assert "nope.ply: no such file" in r.stderr and not (t / "out.ply").exists()
+
+
+def case_folder_as_input(t):
+    (t / "meshes").mkdir()
+    return ["segment", "meshes", "out.ply"], t, None
+
+
+def check_folder_as_input(t, r):
+    assert "is a folder, not a mesh file" in r.stderr and "batch" in r.stderr
+
+
 def case_header_claims_a_billion_faces(t):
     (t / "m.off").write_text("OFF\n3 1000000000 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     return ["segment", "m.off", "o.ply", "-q"], t, None
@@ -607,9 +624,15 @@ CASES = [
     ("OUT is a folder", case_output_is_a_folder, 2, check_output_is_a_folder),
     ("unknown output format", case_unknown_output_format, 2, check_unknown_output_format),
     ("batch on a missing folder", case_batch_on_a_missing_folder, 2, check_batch_on_a_missing_folder),
-    ("--timeout 0", _limit_case("--timeout", "-1"), 2, check_bad_limit),
+    ("--timeout -1", _limit_case("--timeout", "-1"), 2, check_bad_limit),
+    ("--timeout 0 (used to mean no limit)", _limit_case("--timeout", "0"), 2, check_bad_limit),
+    ("--memory-limit 0 (used to mean no limit)", _limit_case("--memory-limit", "0"), 2,
+     check_bad_limit),
     ("--timeout nan", _limit_case("--timeout", "nan"), 2, check_bad_limit),
     ("--memory-limit -1", _limit_case("--memory-limit", "-1"), 2, check_bad_limit),
+    ("missing input (README: exit 2)", case_missing_input_is_a_usage_error, 2,
+     check_missing_input_is_a_usage_error),
+    ("a folder as input", case_folder_as_input, 2, check_folder_as_input),
     ("header claims 1e9 faces", case_header_claims_a_billion_faces, 3,
      check_header_claims_a_billion_faces),
     ("non-ASCII paths, C locale", case_non_ascii_paths_under_a_c_locale, 0,

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core.mesh_checks import check_arrays
-from ..errors import MeshError
+from ..errors import InputNotFoundError, MeshError
 from . import fileio as msio
 from .meshfile import MeshFileScan, scan_mesh_file
 
@@ -143,8 +143,11 @@ def load_mesh_file(path: PathLike) -> LoadedMesh:
     out-of-range indices, NaN/inf coordinates, or faces pymeshlab misread.
     """
     path = os.path.abspath(os.fspath(path))
+    if os.path.isdir(path):
+        raise InputNotFoundError(f"mesh {path} is a folder, not a mesh file (batch segments "
+                                 "every mesh of a folder)")
     if not os.path.isfile(path):
-        raise MeshError(f"mesh {path}: no such file")
+        raise InputNotFoundError(f"mesh {path}: no such file")
     if not os.access(path, os.R_OK):
         raise MeshError(f"mesh {path}: permission denied")
     scan = scan_mesh_file(path)
