@@ -167,11 +167,21 @@ def _levels_arg(text):
 
 
 def _resolve_levels(spec, n_levels):
+    """(the levels of ``spec`` the hierarchy has, a note on those it does not, or '')."""
     if spec[0] == "all":
-        return list(range(1, n_levels + 1))
+        return list(range(1, n_levels + 1)), ""
     if spec[0] == "range":
-        return list(range(spec[1], min(spec[2], n_levels) + 1))
-    return [k for k in spec[1:] if k <= n_levels]
+        asked = list(range(spec[1], spec[2] + 1))
+    else:
+        asked = list(spec[1:])
+    beyond = [k for k in asked if k > n_levels]
+    note = ""
+    if beyond:
+        what = f"{beyond[0]}..{beyond[-1]}" if spec[0] == "range" else \
+            ", ".join(map(str, beyond))
+        note = (f"--levels {what}: the hierarchy has levels 1..{n_levels} only (parts too small "
+                "or too flat to cut further), so these were not written")
+    return [k for k in asked if k <= n_levels], note
 
 
 def _pattern_arg(text):
@@ -199,7 +209,7 @@ def _option_arg(text):
 
 
 def _curvature_arg(text):
-    from .meshlab.curvature import resolve_curvature_method
+    from .meshlab.curvature_methods import resolve_curvature_method
 
     try:
         return resolve_curvature_method(text)
@@ -221,7 +231,7 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescription
 
 def add_segment_options(p):
     """Segmentation options shared by segment, run, render, batch and benchmark."""
-    from .meshlab.curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD
+    from .meshlab.curvature_methods import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD
 
     g = p.add_argument_group("segmentation")
     g.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS),
@@ -253,6 +263,19 @@ def _add_common(p):
                    help="log what is checked, repaired and computed (-vv: more)")
 
 
+class _VersionAction(argparse.Action):
+    """``--version``, with the dependencies' versions looked up only when asked for
+    (reading package metadata cost every command a third of a second)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show the version of the package and its dependencies and exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(_version_text())
+        parser.exit()
+
+
 def _build_parser():
     p = argparse.ArgumentParser(
         prog="meshlab-spectral", formatter_class=_Formatter,
@@ -260,7 +283,7 @@ def _build_parser():
                     "the shape index (Rajaallah et al. 2014), inside pymeshlab workflows.",
         epilog="Exit codes: 0 ok, 1 some work failed or internal error, 2 usage error, 3 bad "
                "input mesh, 4 invalid filter script, 5 output exists, 130 interrupted.")
-    p.add_argument("--version", action="version", version=_version_text())
+    p.add_argument("--version", action=_VersionAction)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser("segment", formatter_class=_Formatter,
@@ -634,7 +657,9 @@ def cmd_segment(args):
                       for i in range(len(res.layer_ids))]
         check_outputs(part_paths + [o for o in (out, seg_path, json_path) if o], [args.input],
                       args.overwrite)
-    levels = _resolve_levels(args.levels, seg.n_levels) if args.levels else []
+    levels, levels_note = _resolve_levels(args.levels, seg.n_levels) if args.levels else ([], "")
+    if levels_note:
+        print(f"{args.input}: warning: {levels_note}", file=sys.stderr)
     columns = [lm.input_labels(seg.labels_at(k)) for k in levels]
     save = _save_options(out, args)
     if levels:
@@ -668,6 +693,8 @@ def cmd_segment(args):
         summary["notes"] = lm.notes + seg.notes
         summary["tree"] = seg.tree()
         summary["levels_written"] = levels
+        if levels_note:
+            summary["notes"] = summary["notes"] + [levels_note]
         summary["parts_written"] = part_paths
         fileio.write_text(json_path, json.dumps(summary, indent=1))
     if not args.quiet:

@@ -123,3 +123,16 @@ def test_the_package_says_it_is_typed():
     assert importlib.resources.files("meshlab_spectral").joinpath("py.typed").is_file()
     toml = open(os.path.join(PKG, "..", "pyproject.toml")).read()
     assert '"py.typed"' in toml
+
+
+def test_the_command_line_parser_is_built_without_numpy_or_pymeshlab():
+    # --version and --help used to load numpy (the curvature module, for its method names)
+    # and every package's metadata: a third of a second before anything was asked.
+    code = ("import sys\n"
+            "from meshlab_spectral import cli\n"
+            "cli._build_parser()\n"
+            "print(sorted(m for m in ('numpy', 'scipy', 'pymeshlab', 'importlib.metadata') "
+            "if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

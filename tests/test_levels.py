@@ -130,3 +130,14 @@ def test_pattern_could_write_matches_exactly_the_names_fill_pattern_makes():
     assert not pattern_could_write("q{i}.ply", "x", "q.ply")
     assert not pattern_could_write("{i}_{stem}_{i}.obj", "m", "1_m_2.obj")
     assert not pattern_could_write("q{i}.ply", "x", "qa.ply")
+
+
+def test_levels_beyond_the_hierarchy_are_named_not_skipped_silently(sample_path, tmp_path):
+    r = run("segment", sample_path, "o.ply", "--levels", "3,100000", "--json", "o.json",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "o.json").read_text())
+    n = summary["tree"]["levels"]
+    assert summary["levels_written"] == [3]
+    assert f"--levels 100000: the hierarchy has levels 1..{n} only" in r.stderr
+    assert any("100000" in note for note in summary["notes"])
