@@ -893,10 +893,30 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
+def _parse_with_suggestions(parser, sub, argv):
+    """``parser.parse_args``, with "did you mean" for a mistyped option of the command."""
+    import difflib
+
+    args, extras = parser.parse_known_args(argv)
+    if not extras:
+        return args
+    command = sub.choices[args.command]
+    known = [o for action in command._actions for o in action.option_strings]
+    hints = []
+    for extra in extras:
+        name = extra.split("=", 1)[0]
+        if name.startswith("-"):
+            close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+            if close:
+                hints.append(f"did you mean {close[0]} for {name}?")
+    command.error(f"unrecognized arguments: {' '.join(extras)}"
+                  + (f" ({'; '.join(hints)})" if hints else ""))
+
+
 def main(argv=None):
-    parser, _ = _build_parser()
+    parser, sub = _build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = parser.parse_args(argv)
+    args = _parse_with_suggestions(parser, sub, argv)
     args.argv = argv
     handler = _configure_logging(args.verbose, args.quiet)
     previous = signal.signal(signal.SIGTERM, _terminate) \

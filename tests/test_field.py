@@ -224,3 +224,17 @@ def test_a_point_cloud_output_is_refused_and_a_label_losing_one_warned(tmp_path,
     assert res.returncode == 0 and "warning" not in res.stderr, res.stderr
     res = run(["segment", chain_ply, "o.ply", "-k", "2"], tmp_path)
     assert res.returncode == 0 and "warning" not in res.stderr, res.stderr
+
+
+def test_mistyped_options_and_option_names_get_a_did_you_mean(sample_path, capsys):
+    from meshlab_spectral.cli import main
+
+    for argv, hint in ((["segment", sample_path, "o.ply", "--segmnts", "3"], "--segments"),
+                       (["batch", "a", "b", "--jobz", "2"], "--jobs"),
+                       (["segment", sample_path, "o.ply", "-o", "balanc=1"], "balance")):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse's usage error
+            code = exc.code
+        err = capsys.readouterr().err
+        assert code == 2 and f"did you mean {hint}" in err, (argv, err)

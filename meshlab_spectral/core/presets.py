@@ -291,7 +291,12 @@ def resolve_options(preset, options):
     params = dict(PRESETS[preset])
     unknown = sorted(set(options) - set(params))
     if unknown:
-        raise ParameterError(f"unknown option(s) {unknown}; valid options: {sorted(params)}")
+        import difflib
+
+        close = {u: difflib.get_close_matches(str(u), list(params), n=1) for u in unknown}
+        hint = "; ".join(f"did you mean {c[0]} for {u}?" for u, c in close.items() if c)
+        raise ParameterError(f"unknown option(s) {unknown}" + (f" ({hint})" if hint else "")
+                             + f"; valid options: {sorted(params)}")
     for name, value in options.items():
         try:
             params[name] = _CHECKS[name](value)
