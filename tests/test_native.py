@@ -85,3 +85,35 @@ def test_script_drop_ins_run_a_chain_with_the_package_filter(sample_path, tmp_pa
     # pymeshlab's own apply_filter_script cannot run the package's filter; ours can.
     with pytest.raises(meshlab_spectral.ScriptError, match="no such script"):
         meshlab_spectral.load_filter_script(ms, tmp_path / "missing.mlx")
+
+
+def test_the_method_refuses_strings_for_flags_and_takes_numpy_integers(sample_path):
+    # color="false" and splitlayers="no" were taken as true (a non-empty string), attribute=5
+    # ended in an AttributeError, numpy integers were "not an integer" and np.uint8 overflowed.
+    meshlab_spectral.register()
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(sample_path)
+    for bad, needle in ((dict(color="false"), "color must be True or False"),
+                        (dict(splitlayers="no"), "split_layers must be True or False"),
+                        (dict(quality=1), "quality must be True or False"),
+                        (dict(attribute=5), "must be a muparser identifier")):
+        with pytest.raises(meshlab_spectral.ParameterError, match=needle):
+            ms.compute_segmentation_by_spectral_shape_index_per_face(segments=3, **bad)
+    assert ms.mesh_number() == 1
+    with pytest.raises(Exception):  # nothing was written before the refusal
+        ms.current_mesh().face_custom_scalar_attribute_array("segment")
+    for count in (np.int64(3), np.uint8(3)):
+        out = ms.compute_segmentation_by_spectral_shape_index_per_face(
+            segments=count, color=np.bool_(False))
+        assert out["segments"] == 3
+
+
+def test_results_print_in_a_screenful_not_every_face(sample_path):
+    # The dataclasses' own repr printed every per-face array: 60 kB for the README's example.
+    from meshlab_spectral.meshlab.filter import apply
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(sample_path)
+    text = repr(apply(ms, 4))
+    assert len(text) < 3000, len(text)
+    assert "labels=array(shape=(9408,), dtype=int64)" in text and "n_chosen=4" in text

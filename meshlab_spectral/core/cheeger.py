@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats, SparseMatrix
@@ -27,8 +28,8 @@ if TYPE_CHECKING:
 __all__ = ["SweepCut", "cheeger_sweep", "cheeger_ratio", "cut_weight", "node_volume"]
 
 
-@dataclass(frozen=True)
-class SweepCut:
+@dataclass(frozen=True, repr=False)
+class SweepCut(ShortRepr):
     """Best threshold cut of a sweep.
 
     Attributes

@@ -16,12 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from .reprs import ShortRepr
 
 __all__ = ["Coarsening", "aggregate_graph", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
 
 
-@dataclass
-class Coarsening:
+@dataclass(repr=False)
+class Coarsening(ShortRepr):
     """A coarse graph and the map from fine nodes to aggregates.
 
     Attributes

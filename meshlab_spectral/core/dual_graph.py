@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats, NDArray
@@ -50,8 +51,8 @@ __all__ = [
 HYPERBOLIC_BAND = (0.25, 0.5)
 
 
-@dataclass(frozen=True)
-class FaceAdjacency:
+@dataclass(frozen=True, repr=False)
+class FaceAdjacency(ShortRepr):
     """Manifold adjacency of a triangle mesh.
 
     Attributes
@@ -167,8 +168,8 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
 EDGE, FAN, NEAR, SPECK = 0, 1, 2, 3
 
 
-@dataclass(frozen=True)
-class FaceLinks:
+@dataclass(frozen=True, repr=False)
+class FaceLinks(ShortRepr):
     """Face pairs the similarity graph connects, and what cutting each one costs.
 
     Attributes

@@ -49,6 +49,7 @@ from scipy.sparse.csgraph import connected_components
 from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, node_volume
 from ..errors import ParameterError
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
+from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Labels, Progress, SparseMatrix
@@ -57,8 +58,8 @@ __all__ = ["HierarchyNode", "Split", "Hierarchy", "Candidate", "CutRule", "Front
            "recursive_bisection", "best_cut"]
 
 
-@dataclass(eq=False)
-class HierarchyNode:
+@dataclass(eq=False, repr=False)
+class HierarchyNode(ShortRepr):
     """A set of faces in the binary hierarchy.
 
     Attributes
@@ -113,8 +114,8 @@ class Split:
     crease: float = float("nan")
 
 
-@dataclass(eq=False)
-class Hierarchy:
+@dataclass(eq=False, repr=False)
+class Hierarchy(ShortRepr):
     """The binary split hierarchy of a segmentation.
 
     Attributes
@@ -210,8 +211,8 @@ def canonical_labels(labels: ArrayLike) -> Labels:
     return rank[inverse.ravel()]
 
 
-@dataclass
-class Candidate:
+@dataclass(repr=False)
+class Candidate(ShortRepr):
     """The cut a leaf would get if it were split next.
 
     Attributes

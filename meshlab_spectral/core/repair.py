@@ -39,6 +39,7 @@ from ..errors import MeshError
 from .dual_graph import face_adjacency
 from .mesh_checks import check_arrays, unit_scale
 from .shape_index import face_areas
+from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike
@@ -49,8 +50,8 @@ __all__ = ["PreparedMesh", "prepare_mesh", "WELD_TOLERANCE"]
 WELD_TOLERANCE = 1e-7
 
 
-@dataclass
-class PreparedMesh:
+@dataclass(repr=False)
+class PreparedMesh(ShortRepr):
     """The working copy of a mesh and the way back to the input's faces.
 
     Attributes

@@ -24,6 +24,7 @@ from .presets import DEFAULT_PRESET, resolve_options
 from .recursive import Hierarchy, canonical_labels, recursive_bisection
 from .refine import merge_fragments, refine_boundaries
 from .repair import PreparedMesh, prepare_mesh
+from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Labels, Progress
@@ -31,8 +32,8 @@ if TYPE_CHECKING:
 __all__ = ["Segmentation", "segment", "segment_prepared", "smooth_face_values"]
 
 
-@dataclass(eq=False)
-class Segmentation:
+@dataclass(eq=False, repr=False)
+class Segmentation(ShortRepr):
     """Result of :func:`segment`.
 
     Attributes
@@ -312,6 +313,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     if n_segments is not None and not (isinstance(n_segments, (int, np.integer))
                                        and not isinstance(n_segments, bool)):
         raise ParameterError(f"n_segments must be an integer or None, got {n_segments!r}")
+    if n_segments is not None:
+        n_segments = int(n_segments)  # numpy's small integer types overflow in the arithmetic below
     if n_segments is not None and not 1 <= n_segments <= n_faces:
         extra = (f" (of its {prep.n_input_faces} faces, {prep.n_input_faces - n_faces} have no "
                  "area or repeat another)" if n_faces < prep.n_input_faces else "")

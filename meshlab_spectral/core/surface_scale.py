@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats
@@ -46,8 +47,8 @@ __all__ = ["CurvatureField", "cotangent_laplacian", "vertex_areas", "edge_curvat
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
-@dataclass(frozen=True)
-class CurvatureField:
+@dataclass(frozen=True, repr=False)
+class CurvatureField(ShortRepr):
     """Curvature of the surface at a fixed scale.
 
     Attributes

@@ -30,6 +30,7 @@ from ..core.segmentation import Segmentation, segment_prepared
 from ..errors import MeshError, ParameterError
 from .curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures
 from .io import _exceptions, _pymeshlab, load_meshset, mesh_arrays, save_meshset
+from ..core.reprs import ShortRepr
 
 if TYPE_CHECKING:
     import pymeshlab
@@ -212,8 +213,8 @@ def free_attribute_base(mesh, base):
         i += 1
 
 
-@dataclass
-class ApplyResult:
+@dataclass(repr=False)
+class ApplyResult(ShortRepr):
     """What :func:`apply` did.
 
     Attributes
@@ -263,7 +264,11 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
     pm = _pymeshlab()
     if not isinstance(ms, pm.MeshSet):
         raise TypeError(f"apply() needs a pymeshlab.MeshSet, got {type(ms).__name__}")
-    if not attribute or not attribute.replace("_", "a").isalnum() or attribute[0].isdigit():
+    color, quality, split_layers, repair = (
+        _flag(n, v) for n, v in (("color", color), ("quality", quality),
+                                 ("split_layers", split_layers), ("repair", repair)))
+    if not isinstance(attribute, str) or not attribute or \
+            not attribute.replace("_", "a").isalnum() or attribute[0].isdigit():
         raise ParameterError(f"attribute name {attribute!r} must be a muparser identifier "
                              "(letters, digits, underscore; not starting with a digit)")
     seg = segment_meshset(ms, n_segments, preset, curvature_method=curvature_method,
@@ -286,6 +291,13 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
     if split_layers:
         layer_ids = _add_segment_layers(ms, seg.labels)
     return ApplyResult(seg, names, mesh_id, layer_ids)
+
+
+def _flag(name, value):
+    """``value`` as a bool, refusing what only looks like one (the string "false" is true)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ParameterError(f"{name} must be True or False, got {value!r}")
 
 
 def _add_segment_layers(ms, labels):

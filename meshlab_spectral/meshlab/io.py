@@ -22,6 +22,7 @@ from ..core.mesh_checks import check_arrays
 from ..errors import InputNotFoundError, MeshError
 from . import fileio as msio
 from .meshfile import MeshFileScan, scan_mesh_file
+from ..core.reprs import ShortRepr
 
 if TYPE_CHECKING:
     import pymeshlab
@@ -53,8 +54,8 @@ def _exceptions():
     return tuple(getattr(pm, n) for n in names if hasattr(pm, n))
 
 
-@dataclass
-class LoadedMesh:
+@dataclass(repr=False)
+class LoadedMesh(ShortRepr):
     """A mesh file loaded into a new MeshSet, with what the file itself declares.
 
     Attributes

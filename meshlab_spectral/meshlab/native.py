@@ -28,6 +28,7 @@ package's filters too, validating the whole script first (:mod:`.mlx`).
 
 from __future__ import annotations
 
+import operator
 import os
 import weakref
 
@@ -79,9 +80,14 @@ def compute_segmentation_by_spectral_shape_index_per_face(
         raise ParameterError(f"{FILTER_NAME}: unknown parameter(s) {unknown}; parameters: segments, "
                              "preset, curvaturemethod, attribute, splitlayers, color, quality, "
                              f"repair, seed, and the preset options {sorted(OPTION_DOCS)}")
-    if isinstance(segments, bool) or not isinstance(segments, int) or segments < 0:
+    try:
+        count = -1 if isinstance(segments, bool) else operator.index(segments)  # numpy ints too
+    except TypeError:
+        count = -1
+    if count < 0:
         raise ParameterError(f"{FILTER_NAME}: segments must be an integer >= 0 (0 = automatic), "
                              f"got {segments!r}")
+    segments = count
     res = apply(self, n_segments=segments or None, preset=preset,
                 curvature_method=resolve_curvature_method(curvaturemethod), attribute=attribute,
                 split_layers=splitlayers, color=color, quality=quality, repair=repair, seed=seed,
