@@ -747,9 +747,11 @@ def cmd_run(args):
 def cmd_render(args):
     from .meshlab.filter import palette, segment_meshset
     from .meshlab.io import load_mesh_file
+    from .views.figure import check_picture_path
     from .views.render import render_views, up_axis_for
 
     out, = check_outputs([args.output], [args.input], args.overwrite)
+    check_picture_path(out)
     lm = load_mesh_file(args.input)
     m = lm.meshset.current_mesh()
     v, f = m.vertex_matrix(), m.face_matrix()
@@ -778,6 +780,15 @@ def cmd_render(args):
     return EXIT_OK
 
 
+def _check_display():
+    """Refuse ``view --desktop`` before any work where no window can open."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise ParameterError("view --desktop needs a display (neither DISPLAY nor "
+                             "WAYLAND_DISPLAY is set); write a page instead: "
+                             "meshlab-spectral view IN OUT.html")
+
+
 def cmd_view(args):
     from .meshlab.filter import segment_meshset
     from .meshlab.io import load_mesh_file
@@ -785,6 +796,8 @@ def cmd_view(args):
 
     if not args.desktop and not args.output:
         raise ParameterError("view needs OUT.html (or --desktop)")
+    if args.desktop:
+        _check_display()
     out = None
     if args.output:
         out, = check_outputs([args.output], [args.input], args.overwrite)

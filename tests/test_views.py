@@ -171,3 +171,35 @@ def test_a_hostile_name_cannot_break_out_of_the_page_script(chain_mesh, tmp_path
     plain = tmp_path / "q.html"
     write_html(v, f, seg, str(plain), title="chain", stem="chain")
     assert n_scripts == len(re.findall(r"<script", plain.read_text(), flags=re.I))
+
+
+def test_a_mesh_at_1e307_is_drawn_and_a_dollar_title_is_text(chain_mesh, tmp_path):
+    # Scaled by 1e307 the picture came out blank (exit 0); a title '$\frac{$' was parsed as
+    # mathtext and ended in an internal error after the whole segmentation.
+    pytest.importorskip("matplotlib")
+    import meshlab_spectral as mls
+    from meshlab_spectral.meshlab.filter import palette
+    from meshlab_spectral.views.render import render_views
+
+    ms = mls.load_meshset(str(chain_mesh))
+    m = ms.current_mesh()
+    labels = mls.segment_meshset(ms, 3).labels
+    png = tmp_path / "big.png"
+    render_views(m.vertex_matrix() * 1e307, m.face_matrix(), palette(3)[labels], str(png),
+                 title=r"$\frac{$ 100$", backend="matplotlib")
+    seen = [hue_matches(png, c) for c in palette(3)]
+    assert min(seen) > 200, seen
+
+
+def test_render_and_view_refuse_what_they_cannot_do_before_any_work(tmp_path):
+    # Checked before the input is even read: with a missing input, the message is about
+    # the picture or the display, not the input (it used to come after the segmentation).
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    for args, needle in ((["render", "missing.ply", "out", "--segment"], "no extension"),
+                         (["render", "missing.ply", "out.txt", "--segment"],
+                          "'txt' is not a picture format"),
+                         (["view", "missing.ply", "--desktop"], "needs a display")):
+        r = subprocess.run([CLI, *args], capture_output=True, text=True, cwd=tmp_path, env=env)
+        assert r.returncode == 2 and needle in r.stderr and "internal error" not in r.stderr, \
+            (args, r.stderr)
+    assert list(tmp_path.iterdir()) == []

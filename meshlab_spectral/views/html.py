@@ -84,7 +84,7 @@ def figure(vertices, faces, segmentation, title=None, up="z"):
     return fig
 
 
-_SAVE_BUTTON = """
+_SAVE_BUTTON = r"""
 (function () {
   var gd = document.getElementById('{plot_id}');
   var button = document.createElement('button');
@@ -107,7 +107,7 @@ _SAVE_BUTTON = """
   button.onclick = function () {
     var slider = gd.layout.sliders[0];
     var step = slider.steps[slider.active];
-    var text = step.args[0].intensity[0].join('\\n') + '\\n';
+    var text = step.args[0].intensity[0].join('\n') + '\n';
     var a = document.createElement('a');
     a.href = URL.createObjectURL(new Blob([text], {type: 'text/plain'}));
     a.download = STEM + '_' + step.label + '.seg';

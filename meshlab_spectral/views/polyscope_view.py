@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..meshlab import fileio
+from .figure import literal_text, write_figure
 
 __all__ = ["available", "render_views", "LevelViewer", "show", "DEFAULT_AZIMUTHS"]
 
@@ -114,12 +115,9 @@ def _write_png(image, path, title):
     ax.imshow(image)
     ax.set_axis_off()
     if title:
-        fig.text(0.5, 1 - 0.5 * top / (h + top), title, ha="center", va="center", fontsize=14)
-
-    def write(tmp):
-        fig.savefig(tmp, dpi=100)
-
-    fileio.atomic_write(path, write)
+        fig.text(0.5, 1 - 0.5 * top / (h + top), literal_text(title), ha="center", va="center",
+                 fontsize=14)
+    write_figure(fig, path)
 
 
 class LevelViewer:

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..meshlab import fileio
+from .figure import literal_text, write_figure
 
-__all__ = ["render_views", "DEFAULT_VIEWS", "up_axis_for"]
+__all__ = ["render_views", "DEFAULT_VIEWS", "up_axis_for", "unit_box"]
 
 #: Formats whose convention is y up (OBJ, glTF, COLLADA, X3D/VRML); others
 #: (PLY, OFF, STL, the Princeton benchmark's meshes) are drawn z up.
@@ -25,6 +25,22 @@ def up_axis_for(path):
     import os
 
     return "y" if os.path.splitext(str(path))[1].lower() in Y_UP_FORMATS else "z"
+
+def unit_box(vertices):
+    """The vertices moved and scaled into [-1, 1]^3 (the picture is the same).
+
+    Both backends compute in float32 or multiply coordinates: a mesh at 1e307 came out as
+    a blank picture. Dividing by the largest coordinate first cannot overflow.
+    """
+    v = np.asarray(vertices, np.float64)
+    big = float(np.abs(v).max()) if v.size else 0.0
+    if not np.isfinite(big) or big == 0.0:
+        return v
+    v = v / big
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    half = float((hi - lo).max()) / 2 or 1.0
+    return (v - (lo + hi) / 2) / half
+
 
 #: (elevation, azimuth) in degrees.
 DEFAULT_VIEWS = ((10, -60), (10, 30), (10, 120))
@@ -63,6 +79,7 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
     vertical : {"x", "y", "z"}, the up axis (the PSB meshes are z-up).
     backend : {"auto", "polyscope", "matplotlib"}
     """
+    vertices = unit_box(vertices)
     if backend in ("auto", "polyscope"):
         from . import polyscope_view
 
@@ -110,11 +127,7 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
         ax.view_init(elev=elev, azim=azim, vertical_axis=vertical)
         ax.set_axis_off()
     if title:
-        fig.suptitle(title)
+        fig.suptitle(literal_text(title))
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92 if title else 1, wspace=0)
-
-    def write(tmp):
-        fig.savefig(tmp, dpi=100)
-
-    fileio.atomic_write(path, write)
+    write_figure(fig, path)
     return "matplotlib"
