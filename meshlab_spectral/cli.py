@@ -19,6 +19,7 @@ format pymeshlab can write, and absent unless ``--overwrite``.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import logging
 import os
@@ -906,6 +907,10 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
+#: OSError numbers that describe the machine (reported as such, exit 1), not a bug.
+_ENVIRONMENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO}
+
+
 def _parse_with_suggestions(parser, sub, argv):
     """``parser.parse_args``, with "did you mean" for a mistyped option of the command."""
     import difflib
@@ -954,7 +959,14 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("meshlab-spectral: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except Exception as exc:  # a bug, not a usage error: say so
+    except Exception as exc:
+        if isinstance(exc, OSError) and exc.errno in _ENVIRONMENT_ERRNOS:
+            # The machine, not the input or a bug: a full disk, a read-only file system.
+            where = f": {exc.filename}" if exc.filename else ""
+            print(f"meshlab-spectral: error: {exc.strerror}{where} (no output was replaced)",
+                  file=sys.stderr)
+            return EXIT_FAILED
+        # A bug, not a usage error: say so.
         if args.verbose:
             import traceback
 

@@ -238,3 +238,78 @@ def test_mistyped_options_and_option_names_get_a_did_you_mean(sample_path, capsy
             code = exc.code
         err = capsys.readouterr().err
         assert code == 2 and f"did you mean {hint}" in err, (argv, err)
+
+
+def _tiny_file_system(path, size="64k", read_only=False):
+    """Mount a tmpfs of ``size`` at ``path`` (root only); False where that is not allowed."""
+    path.mkdir()
+    opts = f"size={size}" + (",ro" if read_only else "")
+    try:
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)],
+                           capture_output=True)
+    except FileNotFoundError:
+        return False
+    return r.returncode == 0
+
+
+def test_a_full_disk_is_named_as_such_and_nothing_is_left_behind(tmp_path, sample_path):
+    # pymeshlab reports only "Output Stream Error"; the CLI called it bad input (exit 3).
+    full = tmp_path / "full"
+    if os.geteuid() != 0 or not _tiny_file_system(full):
+        pytest.skip("needs root to mount a 64 kB tmpfs")
+    try:
+        r = run(["segment", sample_path, str(full / "o.ply"), "-q"], tmp_path)
+        assert r.returncode == 1 and "No space left on device" in r.stderr, r.stderr
+        assert "bad input" not in r.stderr and list(full.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(full)])
+
+
+def test_a_failed_save_is_blamed_on_the_disk_only_when_the_disk_is_full(tmp_path, monkeypatch,
+                                                                          sample_path):
+    import errno
+
+    import pymeshlab
+
+    from meshlab_spectral.errors import MeshError
+    from meshlab_spectral.meshlab import io as msio
+
+    class FailingSave(pymeshlab.MeshSet):
+        def save_current_mesh(self, path, **kw):
+            with open(path, "wb") as fh:
+                fh.write(b"partial")
+            raise pymeshlab.PyMeshLabException("Output Stream Error")
+
+    ms = FailingSave()
+    ms.load_new_mesh(sample_path)
+    free = {"blocks": 10 ** 6}
+
+    class _Stat:
+        f_frsize = 4096
+
+        @property
+        def f_bavail(self):
+            return free["blocks"]
+
+    monkeypatch.setattr(msio.os, "statvfs", lambda folder: _Stat())
+    with pytest.raises(MeshError, match="Output Stream Error"):
+        msio.save_meshset(ms, tmp_path / "a.ply")
+    free["blocks"] = 3
+    with pytest.raises(OSError) as e:
+        msio.save_meshset(ms, tmp_path / "b.ply")
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(tmp_path / "b.ply")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_batch_into_a_read_only_place_is_a_usage_error(tmp_path, sample_path):
+    ro = tmp_path / "ro"
+    if os.geteuid() != 0 or not _tiny_file_system(ro, read_only=True):
+        pytest.skip("needs root to mount a read-only tmpfs")
+    try:
+        (tmp_path / "in").mkdir()
+        shutil.copy(sample_path, tmp_path / "in" / "m.ply")
+        r = run(["batch", "in", str(ro / "out"), "-q"], tmp_path)
+        assert r.returncode == 2 and "cannot create the output folder" in r.stderr, r.stderr
+        assert "internal error" not in r.stderr
+    finally:
+        subprocess.run(["umount", str(ro)])

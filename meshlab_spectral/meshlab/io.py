@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -306,6 +307,9 @@ def save_meshset(ms: pymeshlab.MeshSet, path: PathLike, *, overwrite: bool = Tru
         try:
             ms.save_current_mesh(os.path.join(work, ascii_name), **save_options)
         except _exceptions() as exc:
+            if _no_space_left(work):
+                # pymeshlab says only "Output Stream Error"; its partial file filled the disk.
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), path) from None
             raise MeshError(f"cannot save {path}: {str(exc).strip()}") from None
         written = sorted(os.listdir(work))
         if ascii_name not in written:
@@ -324,6 +328,19 @@ def save_meshset(ms: pymeshlab.MeshSet, path: PathLike, *, overwrite: bool = Tru
         msio.atomic_move(os.path.join(work, ascii_name), path, overwrite=overwrite)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+#: A writer that failed with less than this free beside its partial output ran out of space.
+_FULL_BYTES = 1 << 20
+
+
+def _no_space_left(folder):
+    """Whether the file system of ``folder`` is (nearly) full, asked right after a failed write."""
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):  # AttributeError: no statvfs on Windows
+        return False
+    return st.f_bavail * st.f_frsize < _FULL_BYTES
 
 
 def _rename_mtllib(obj_path, old, new):

@@ -421,7 +421,11 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
     root, paths = find_inputs(source, exclude_dir=out_dir)
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise ParameterError(f"{out_dir} exists and is not a folder")
-    os.makedirs(out_dir, exist_ok=True)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create the output folder {out_dir} ({exc.strerror})") \
+            from None
     with BatchLock(out_dir):
         manifest = read_manifest(out_dir)
         produced = {os.path.abspath(o["path"]) for e in manifest.entries.values()
