@@ -313,6 +313,21 @@ def case_overflowing_obj_coordinate(t):
 check_overflowing_obj_coordinate = check_nan_in_obj
 
 
+def case_float32_overflow_in_a_ply(t):
+    # 1e39 in a 'property float' column: pymeshlab reads inf and drops the vertex; the
+    # package said "the file has 4 vertices but pymeshlab loaded 3".
+    (t / "m.ply").write_text("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\n"
+                             "property float y\nproperty float z\nelement face 2\n"
+                             "property list uchar int vertex_indices\nend_header\n"
+                             "0 0 0\n1e39 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n")
+    return ["segment", "m.ply", "o.ply", "-q"], t, None
+
+
+def check_float32_overflow_in_a_ply(t, r):
+    assert "beyond the range of the declared type float" in r.stderr and "first: 1" in r.stderr
+    assert not (t / "o.ply").exists()
+
+
 def case_obj_face_points_at_a_missing_vertex(t):
     v, f = synthetic.uv_sphere(1.0, 8, 10)
     f = np.vstack([f, [[0, 1, len(v) + 5]]])
@@ -614,6 +629,8 @@ CASES = [
      check_overflowing_obj_coordinate),
     ("OBJ face at a missing vertex", case_obj_face_points_at_a_missing_vertex, 3,
      check_obj_face_points_at_a_missing_vertex),
+    ("float32 overflow in a PLY", case_float32_overflow_in_a_ply, 3,
+     check_float32_overflow_in_a_ply),
     ("NaN in STL", case_nan_in_stl, 3, check_nan_in_stl),
     ("1e306 coordinates", case_huge_coordinates, 0, check_huge_coordinates),
     ("1100 segments", case_1100_segments, 0, check_1100_segments),

@@ -259,6 +259,19 @@ def _scan_ply(path):
         verts = np.stack([vert[c] for c in ("x", "y", "z")], axis=1)
     except KeyError:
         return _failed("ply", "vertex element has no x, y, z properties")
+    declared = dict(next(e[2] for e in elements if e[0] == "vertex"))
+    single = [j for j, c in enumerate("xyz") if declared.get(c) == "f4"]
+    if single:
+        # An ASCII value past float32's range reads as inf in a float property: pymeshlab
+        # drops the vertex and its faces.
+        with np.errstate(invalid="ignore"):
+            over = np.flatnonzero(np.any(np.abs(verts[:, single]) > np.finfo(np.float32).max,
+                                         axis=1))
+        if over.size:
+            return _failed("ply", f"{over.size} of {len(verts)} vertices have coordinates "
+                                  "beyond the range of the declared type float (float32, up to "
+                                  f"3.4e38; first: {_first(over)}): declare x, y, z double or "
+                                  "scale the mesh")
     if "face" not in data and "tristrips" in data:
         strips = data["tristrips"]
         key = "vertex_indices" if "vertex_indices" in strips else "vertex_index"
