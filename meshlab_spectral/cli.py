@@ -959,6 +959,11 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("meshlab-spectral: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except MemoryError:
+        print(f"meshlab-spectral: error: out of memory running {args.command} (no output was "
+              "replaced); a machine with more memory, or a smaller mesh, is needed",
+              file=sys.stderr)
+        return EXIT_FAILED
     except Exception as exc:
         if isinstance(exc, OSError) and exc.errno in _ENVIRONMENT_ERRNOS:
             # The machine, not the input or a bug: a full disk, a read-only file system.

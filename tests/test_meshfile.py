@@ -192,3 +192,24 @@ def test_faces_past_the_declared_count_are_refused_not_ignored(tmp_path, binary)
     assert problem is not None and "after the last element" in problem
     with pytest.raises(MeshError, match="after the last element"):
         load_mesh_file(str(bad))
+
+
+def test_running_out_of_memory_is_not_blamed_on_the_file(tmp_path, monkeypatch, capsys):
+    # A MemoryError while reading (a --memory-limit) was reported as "malformed PLY data".
+    from meshlab_spectral.cli import main
+    from meshlab_spectral.meshlab import meshfile
+
+    path = tmp_path / "m.ply"
+    path.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                    "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                    "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+
+    def exhausted(*args):
+        raise MemoryError
+
+    monkeypatch.setattr(meshfile, "_ply_ascii", exhausted)
+    with pytest.raises(MemoryError):
+        meshfile.scan_mesh_file(str(path))
+    assert main(["segment", str(path), str(tmp_path / "o.ply")]) == 1
+    err = capsys.readouterr().err
+    assert "out of memory" in err and "malformed" not in err and "internal error" not in err

@@ -145,9 +145,11 @@ def scan_mesh_file(path):
         return _failed(fmt, f"cannot read the file ({exc.strerror})")
     except OSError as exc:
         return _failed(fmt, f"cannot read the file ({exc.strerror or exc})")
-    except (ValueError, IndexError, KeyError, struct.error, UnicodeDecodeError, OverflowError,
-            MemoryError) as exc:
+    except (ValueError, IndexError, KeyError, struct.error, UnicodeDecodeError, OverflowError) \
+            as exc:
         return _failed(fmt, f"malformed {fmt.upper()} data ({exc})")
+    # MemoryError is not caught: running out of memory (a --memory-limit, say) says nothing
+    # about the file, and the callers name it as what it is.
 
 
 def _data_lines(text):
