@@ -573,6 +573,35 @@ def check_benchmark_id_with_a_path(t, r):
     assert "Traceback" not in r.stderr
 
 
+def case_benchmark_unknown_id(t):
+    (t / "data" / "off").mkdir(parents=True)
+    (t / "data" / "nseg_x.tsv").write_text("id\tcategory\tk\n1\tX\t2\n")
+    return ["benchmark", "--data", "data", "--out", "res", "--ids", "1,999", "-q"], t, None
+
+
+def check_benchmark_unknown_id(t, r):
+    # It ran the known ones and reported NaN scores, exit 0.
+    assert "--ids: 999 not in the table" in r.stderr and not (t / "res" / "results.md").exists()
+
+
+def case_benchmark_archive_that_writes_outside(t):
+    import io
+    import tarfile
+
+    with tarfile.open(t / "psb.tar", "w") as tf:
+        for name in ("psb/nseg_x.tsv", "../escaped.off"):
+            data = b"id\tcategory\tk\n"
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tf.addfile(info, io.BytesIO(data))
+    return ["benchmark", "--data", "psb.tar", "--out", "res", "-q"], t, None
+
+
+def check_benchmark_archive_that_writes_outside(t, r):
+    assert "refusing the archive" in r.stderr and "../escaped.off" in r.stderr, r.stderr
+    assert not (t / "res" / "escaped.off").exists() and not (t / "escaped.off").exists()
+
+
 def case_benchmark_data_that_does_not_exist(t):
     return ["benchmark", "--data", "../shared/psb/psb-dev.tar.xz", "--out", "res", "-q"], t, None
 
@@ -664,6 +693,9 @@ CASES = [
     ("quads: one label per input face", case_quads_get_one_label_per_input_face, 0,
      check_quads_get_one_label_per_input_face),
     ("benchmark id with a path", case_benchmark_id_with_a_path, 2, check_benchmark_id_with_a_path),
+    ("benchmark --ids unknown", case_benchmark_unknown_id, 2, check_benchmark_unknown_id),
+    ("benchmark archive member outside", case_benchmark_archive_that_writes_outside, 2,
+     check_benchmark_archive_that_writes_outside),
     ("benchmark --data missing", case_benchmark_data_that_does_not_exist, 2,
      check_benchmark_data_that_does_not_exist),
 ]

@@ -86,21 +86,39 @@ def resolve_data(path, cache_dir, ids=None):
     marker = os.path.join(target, ".unpacked")
     if not os.path.exists(marker):
         os.makedirs(target, exist_ok=True)
-        with tarfile.open(path) as tf:
-            if ids is None:
-                tf.extractall(target, filter="data")
-                open(marker, "w").close()
-            else:
-                wanted = {str(i) for i in ids}
-                members = [m for m in tf.getmembers() if _wanted_member(m.name, wanted)
-                           or m.name.endswith(".tsv")]
-                tf.extractall(target, members=members, filter="data")
+        try:
+            with tarfile.open(path) as tf:
+                if ids is None:
+                    tf.extractall(target, filter="data")
+                    open(marker, "w").close()
+                else:
+                    wanted = {str(i) for i in ids}
+                    members = [m for m in tf.getmembers() if _wanted_member(m.name, wanted)
+                               or m.name.endswith(".tsv")]
+                    tf.extractall(target, members=members, filter="data")
+        except tarfile.FilterError as exc:
+            # The "data" filter refuses members that are absolute, leave the folder, or are
+            # links out of it or devices: an archive made to write elsewhere.
+            raise ParameterError(f"--data {path}: refusing the archive: member "
+                                 f"{exc.tarinfo.name!r} {_filter_reason(exc)}") from None
+        except (tarfile.TarError, EOFError) as exc:
+            raise ParameterError(f"--data {path}: cannot unpack the archive ({exc})") from None
     inner = target
     if not os.path.isdir(os.path.join(inner, "off")):
         subs = [d for d in glob.glob(os.path.join(target, "*")) if os.path.isdir(os.path.join(d, "off"))]
         if subs:
             inner = subs[0]
     return inner, table or _find_table(inner)
+
+
+def _filter_reason(exc):
+    """What tarfile's data filter objected to, in words."""
+    reasons = {"AbsolutePathError": "has an absolute path",
+               "OutsideDestinationError": "would be written outside the unpack folder",
+               "SpecialFileError": "is a device or other special file",
+               "AbsoluteLinkError": "is a link to an absolute path",
+               "LinkOutsideDestinationError": "is a link out of the unpack folder"}
+    return reasons.get(type(exc).__name__, f"is refused by tarfile's data filter ({exc})")
 
 
 _ID = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*$")
@@ -354,6 +372,12 @@ def run_benchmark(data, out_dir, preset, *, auto=False, jobs=None, options=None,
         raise ParameterError(str(exc)) from None
     if ids is not None:
         wanted = {str(i) for i in ids}
+        unknown = sorted(wanted - {r[0] for r in rows})
+        if unknown:
+            raise ParameterError(f"--ids: {', '.join(unknown[:5])}"
+                                 + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
+                                 + f" not in the table ({len(rows)} models, ids "
+                                 f"{', '.join(r[0] for r in rows[:3])}, ...)")
         rows = [r for r in rows if r[0] in wanted]
     tasks = [(mid, (mid, cat, k, data_dir, out_dir, preset, dict(options or {}), auto),
               {"references": references}) for mid, cat, k in rows]
