@@ -596,6 +596,7 @@ def segmentation_summary(seg, path=None):
                         cut=s.cut, sizes=list(s.sizes), areas=list(s.areas), kind=s.kind)
                    for s in seg.hierarchy.splits],
         "timings": seg.timings,
+        "whole_cut": list(seg.hierarchy.whole_cut) if seg.hierarchy.whole_cut else None,
     }
 
 
@@ -615,6 +616,26 @@ def _check_parts_pattern(pattern, input_path, outputs):
                 pattern_could_write(name, stem, os.path.basename(real)):
             raise ParameterError(f"--parts {pattern!r} would write {path}, which is {what}; "
                                  "give the part files their own names")
+
+
+def one_part_hint(seg):
+    """What to try when the automatic mode kept the mesh whole ('' otherwise)."""
+    if seg.n_segments > 1:
+        return ""
+    # The whole mesh's best cut: the first recorded split when finer levels were explored,
+    # else what the recursion recorded on not making it.
+    root = next((s for s in seg.hierarchy.splits if s.node == 0), None)
+    kind, score = (root.kind, root.score) if root is not None else \
+        (seg.hierarchy.whole_cut or ("none", float("inf")))
+    if kind == "cut":
+        why = (f"the best cut of the whole mesh scored {score:.3g}, above "
+               f"max_score={seg.params['max_score']:g}")
+    elif kind == "small side":
+        why = "every cut of the whole mesh leaves a side below min_fraction"
+    else:
+        why = "the mesh has no cut to make"
+    return ("1 part: " + why + ". For a CAD model (flat faces between sharp creases) try "
+            "--preset cad; to get parts anyway, ask for a count (-k 8) or raise -o max_score")
 
 
 def _segment_kwargs(args):
@@ -697,7 +718,12 @@ def cmd_segment(args):
         if levels_note:
             summary["notes"] = summary["notes"] + [levels_note]
         summary["parts_written"] = part_paths
+        if args.segments is None:
+            summary["hint"] = one_part_hint(seg)
         fileio.write_text(json_path, json.dumps(summary, indent=1))
+    hint = one_part_hint(seg) if args.segments is None else ""
+    if hint:
+        print(f"{args.input}: {hint}", file=sys.stderr)
     if not args.quiet:
         for note in seg.notes:
             print(f"{args.input}: repaired: {note}", file=sys.stderr)

@@ -313,3 +313,29 @@ def test_batch_into_a_read_only_place_is_a_usage_error(tmp_path, sample_path):
         assert "internal error" not in r.stderr
     finally:
         subprocess.run(["umount", str(ro)])
+
+
+def test_a_one_part_result_says_why_and_what_to_try(tmp_path, chain_ply):
+    # fandisk, beetle and woody came out as 1 part without a word.
+    import re
+
+    v, f = synthetic.uv_sphere(1.0, 24, 32)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, f))
+    ms.save_current_mesh(str(tmp_path / "ball.ply"))
+    r = run(["segment", "ball.ply", "o.ply", "--json", "o.json", "-q"], tmp_path)
+    summary = json.loads((tmp_path / "o.json").read_text())
+    assert r.returncode == 0 and summary["n_segments"] == 1
+    assert "1 part:" in r.stderr and "--preset cad" in r.stderr and "-k 8" in r.stderr
+    assert summary["hint"] in r.stderr
+    # The numbers said are the whole mesh's refused cut and the threshold it failed.
+    said = re.search(r"scored ([0-9.e+-]+), above max_score=([0-9.]*[0-9])", r.stderr)
+    kind, score = summary["whole_cut"]
+    assert kind == "cut" and said, r.stderr
+    assert float(said.group(1)) == float(f"{score:.3g}")
+    assert score > float(said.group(2)) == summary["params"]["max_score"]
+    two = run(["segment", chain_ply, "p.ply", "--json", "p.json", "-q"], tmp_path)
+    assert json.loads((tmp_path / "p.json").read_text())["n_segments"] > 1
+    assert "1 part" not in two.stderr and json.loads((tmp_path / "p.json").read_text())["hint"] == ""
+    counted = run(["segment", "ball.ply", "q.ply", "-k", "1", "-q"], tmp_path)
+    assert "1 part:" not in counted.stderr  # asked for: nothing to explain

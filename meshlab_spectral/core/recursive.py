@@ -129,6 +129,9 @@ class Hierarchy(ShortRepr):
     n_chosen : int, the number of segments the run settled on (the requested
         count, or where the stopping rule stopped); splits after it explore
         finer levels.
+    whole_cut : (kind, score) of the best cut of the whole mesh when it was not made
+        (``kind`` "cut", "forced" or "none", score ``inf`` for "none"), else None: why a
+        result of one part is one part.
     """
 
     n_faces: int
@@ -137,6 +140,7 @@ class Hierarchy(ShortRepr):
     face_map: np.ndarray | None = None
     solve_seconds: list = field(default_factory=lambda: [0.0, 0.0])
     n_chosen: int | None = None
+    whole_cut: tuple | None = None
 
     @property
     def max_segments(self) -> int:
@@ -570,6 +574,10 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     else:
         _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore,
               progress)
+    if not front.hierarchy.splits:
+        c = front.candidate(0)
+        front.hierarchy.whole_cut = (c.kind if c.fallback is None else "small side",
+                                     float(c.score))
     if n_segments is not None and len(front.leaves) < n_segments:
         smallest = (f"{2 * rule.min_size:g} faces" if size is None
                     else f"{200 * rule.min_size / float(np.sum(size)):.2g} % of the area")
