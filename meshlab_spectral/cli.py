@@ -580,18 +580,25 @@ class _quiet_fds:
         return False
 
 
-def segmentation_summary(seg, path=None):
-    """JSON-ready summary of a Segmentation."""
+def segmentation_summary(seg, path=None, input_labels=None):
+    """JSON-ready summary of a Segmentation.
+
+    ``input_labels`` (``LoadedMesh.input_labels``) maps labels per triangle to labels per
+    face of the input file: counts are of the input's faces (a polygon counts once), like
+    the ``.seg`` file; ``n_triangles`` and ``segment_triangles`` count the triangles.
+    """
     import numpy as np
 
-    sizes = np.bincount(seg.labels).tolist()
+    per_face = seg.labels if input_labels is None else input_labels(seg.labels)
     return {
         "input": path,
-        "n_faces": int(seg.labels.size),
+        "n_faces": int(per_face.size),
+        "n_triangles": int(seg.labels.size),
         "n_segments": seg.n_segments,
         "preset": seg.preset,
         "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in seg.params.items()},
-        "segment_faces": sizes,
+        "segment_faces": np.bincount(per_face, minlength=seg.n_segments).tolist(),
+        "segment_triangles": np.bincount(seg.labels, minlength=seg.n_segments).tolist(),
         "splits": [dict(node=s.node, children=list(s.children), ratio=s.ratio, score=s.score,
                         cut=s.cut, sizes=list(s.sizes), areas=list(s.areas), kind=s.kind)
                    for s in seg.hierarchy.splits],
@@ -708,7 +715,7 @@ def cmd_segment(args):
         else:
             fileio.write_seg(lm.input_labels(seg.labels), seg_path)
     if json_path:
-        summary = segmentation_summary(seg, args.input)
+        summary = segmentation_summary(seg, args.input, lm.input_labels)
         summary["curvature_method"] = args.curvature
         summary["seed"] = args.seed
         summary["attributes"] = res.attributes
@@ -840,14 +847,14 @@ def cmd_view(args):
             from .views.polyscope_view import show
 
             level = show(m.vertex_matrix(), m.face_matrix(), seg,
-                         save_path=args.save or f"{stem}.seg")
+                         save_path=args.save or f"{stem}.seg", input_labels=lm.input_labels)
             print(f"{args.input}: last level shown {level} parts", file=sys.stderr)
         else:
             from .views.html import write_html
 
             write_html(m.vertex_matrix(), m.face_matrix(), seg, out,
                        title=os.path.basename(args.input), up=up,
-                       stem=stem)
+                       stem=stem, face_of_triangle=lm.face_of_triangle)
             if not args.quiet:
                 print(f"{args.input}: {seg.n_segments} parts, levels 1..{seg.n_levels} -> {out}",
                       file=sys.stderr)

@@ -552,7 +552,8 @@ def case_quads_get_one_label_per_input_face(t):
     v = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]
     q = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
     write_obj(t / "cube.obj", v, q)
-    return ["segment", "cube.obj", "o.ply", "-k", "3", "--seg", "o.seg", "-q"], t, None
+    return ["segment", "cube.obj", "o.ply", "-k", "3", "--seg", "o.seg", "--json", "o.json",
+            "-q"], t, None
 
 
 def check_quads_get_one_label_per_input_face(t, r):
@@ -560,6 +561,11 @@ def check_quads_get_one_label_per_input_face(t, r):
     tri = labels_of(t / "o.ply")
     assert seg.shape == (6,) and len(set(seg)) == 3
     assert np.array_equal(tri, np.repeat(seg, 2))  # both triangles of a quad share its label
+    # One rule for every count: the input's faces (the --json counted triangles).
+    summary = json.loads((t / "o.json").read_text())
+    assert (summary["n_faces"], summary["n_triangles"]) == (6, 12)
+    assert summary["segment_faces"] == np.bincount(seg).tolist()
+    assert summary["segment_triangles"] == np.bincount(tri).tolist()
 
 
 def case_benchmark_id_with_a_path(t):

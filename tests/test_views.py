@@ -203,3 +203,65 @@ def test_render_and_view_refuse_what_they_cannot_do_before_any_work(tmp_path):
         assert r.returncode == 2 and needle in r.stderr and "internal error" not in r.stderr, \
             (args, r.stderr)
     assert list(tmp_path.iterdir()) == []
+
+
+_PAGE_HARNESS = """
+const fs = require('fs');
+const [script, stepsJson, active] = [fs.readFileSync(process.argv[2], 'utf8'),
+                                     fs.readFileSync(process.argv[3], 'utf8'), +process.argv[4]];
+let saved = null, name = null;
+const button = {style: {}};
+const anchor = {click() {}};
+const gd = {layout: {sliders: [{active: active, steps: JSON.parse(stepsJson)}]},
+            parentNode: {style: {}, appendChild() {}}};
+global.document = {getElementById: () => gd,
+                   createElement: (t) => (t === 'button' ? button : anchor)};
+global.window = {location: {hash: ''}};
+global.Plotly = {update() {}};
+global.Blob = function (parts) { this.text = parts.join(''); };
+global.URL = {createObjectURL: (b) => { saved = b.text; return 'blob:x'; }};
+eval(script);
+button.onclick();
+process.stdout.write(JSON.stringify({name: anchor.download, text: saved}));
+"""
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="needs node to run the page's script")
+def test_the_pages_save_button_writes_one_label_per_input_face(tmp_path):
+    # For a polygon mesh the page saved one label per triangle while the .seg and --json
+    # counted polygons; the page's own script is run here (node, a stub DOM).
+    pytest.importorskip("plotly")
+    import json
+
+    import meshlab_spectral as mls
+    from meshlab_spectral.meshlab.io import load_mesh_file
+    from meshlab_spectral.views.html import figure, write_html
+
+    v = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]
+    q = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    (tmp_path / "cube.obj").write_text("".join(f"v {a} {b} {c}\n" for a, b, c in v)
+                                       + "".join("f " + " ".join(str(i + 1) for i in f) + "\n"
+                                                 for f in q))
+    lm = load_mesh_file(str(tmp_path / "cube.obj"))
+    m = lm.meshset.current_mesh()
+    seg = mls.segment_meshset(lm.meshset, 3, face_groups=lm.face_of_triangle)
+    page = tmp_path / "cube.html"
+    write_html(m.vertex_matrix(), m.face_matrix(), seg, str(page), stem="cube",
+               face_of_triangle=lm.face_of_triangle)
+    html = page.read_text()
+    start = html.index("var STEM =")
+    script = html[start:html.index("})();", start) + len("})();")]
+    (tmp_path / "script.js").write_text(script)
+    steps = figure(m.vertex_matrix(), m.face_matrix(), seg).to_plotly_json()["layout"][
+        "sliders"][0]["steps"]
+    (tmp_path / "steps.json").write_text(json.dumps(steps))
+    (tmp_path / "harness.js").write_text(_PAGE_HARNESS)
+    for k in (2, 3):
+        out = subprocess.run(["node", str(tmp_path / "harness.js"), str(tmp_path / "script.js"),
+                              str(tmp_path / "steps.json"), str(k - 1)],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        got = json.loads(out.stdout)
+        assert got["name"] == f"cube_{k}.seg"
+        labels = [int(x) for x in got["text"].split()]
+        assert labels == lm.input_labels(seg.labels_at(k)).tolist() and len(labels) == 6

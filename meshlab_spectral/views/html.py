@@ -107,7 +107,13 @@ _SAVE_BUTTON = r"""
   button.onclick = function () {
     var slider = gd.layout.sliders[0];
     var step = slider.steps[slider.active];
-    var text = step.args[0].intensity[0].join('\n') + '\n';
+    var labels = step.args[0].intensity[0];
+    if (OWNER !== null) {  // one label per face of the input file (a polygon counts once)
+      var perFace = [];
+      for (var t = 0; t < OWNER.length; t++) { perFace[OWNER[t]] = labels[t]; }
+      labels = perFace;
+    }
+    var text = labels.join('\n') + '\n';
     var a = document.createElement('a');
     a.href = URL.createObjectURL(new Blob([text], {type: 'text/plain'}));
     a.download = STEM + '_' + step.label + '.seg';
@@ -124,7 +130,8 @@ def _script_json(value):
             .replace("&", "\\u0026"))
 
 
-def write_html(vertices, faces, segmentation, path, title=None, up="z", stem="segmentation"):
+def write_html(vertices, faces, segmentation, path, title=None, up="z", stem="segmentation",
+               face_of_triangle=None):
     """Write the viewer page (plotly.js embedded: works offline), atomically.
 
     Parameters
@@ -132,9 +139,14 @@ def write_html(vertices, faces, segmentation, path, title=None, up="z", stem="se
     vertices, faces, segmentation, title, up : see :func:`figure`.
     path : str, the ``.html`` file.
     stem : str, file name of downloaded levels (``{stem}_{k}.seg``).
+    face_of_triangle : (n_triangles,) int array, optional: the input file's face of each
+        triangle (a polygon mesh); the saved levels then have one label per input face,
+        like every other label file the package writes.
     """
     fig = figure(vertices, faces, segmentation, title=title, up=up)
-    script = f"var STEM = {_script_json(stem)};" + _SAVE_BUTTON
+    owner = None if face_of_triangle is None else np.asarray(face_of_triangle).tolist()
+    script = (f"var STEM = {_script_json(stem)}; var OWNER = {_script_json(owner)};"
+              + _SAVE_BUTTON)
 
     def write(tmp):
         fig.write_html(tmp, include_plotlyjs=True, full_html=True, post_script=script,

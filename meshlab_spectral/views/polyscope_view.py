@@ -128,9 +128,12 @@ class LevelViewer:
     vertices, faces : the mesh (the faces ``segmentation`` labels).
     segmentation : Segmentation
     save_path : str, where "save" writes the chosen level (``.seg``).
+    input_labels : callable, optional: labels per triangle -> labels per face of the
+        input file (a polygon mesh; ``LoadedMesh.input_labels``), for the saved file.
     """
 
-    def __init__(self, vertices, faces, segmentation, save_path="segmentation.seg"):
+    def __init__(self, vertices, faces, segmentation, save_path="segmentation.seg",
+                 input_labels=None):
         import polyscope as ps
 
         from ..meshlab.filter import palette
@@ -138,6 +141,7 @@ class LevelViewer:
         self.ps = ps
         self.seg = segmentation
         self.save_path = save_path
+        self.input_labels = input_labels or (lambda labels: labels)
         self.level = segmentation.n_segments
         self.palette = palette(segmentation.n_levels)
         self.mesh = ps.register_surface_mesh(_NAME, np.asarray(vertices, np.float64),
@@ -155,8 +159,8 @@ class LevelViewer:
                                      defined_on="faces", enabled=True)
 
     def save(self):
-        """Write the chosen level's labels (one per face) to ``save_path``."""
-        fileio.write_seg(self.labels(), self.save_path)
+        """Write the chosen level's labels (one per input face) to ``save_path``."""
+        fileio.write_seg(self.input_labels(self.labels()), self.save_path)
         self.saved = self.save_path
         return self.save_path
 
@@ -177,10 +181,10 @@ class LevelViewer:
         self.ps.remove_surface_mesh(_NAME)
 
 
-def show(vertices, faces, segmentation, save_path="segmentation.seg"):
+def show(vertices, faces, segmentation, save_path="segmentation.seg", input_labels=None):
     """Open the desktop viewer (polyscope's window) and return the level chosen last."""
     ps = _init(None)
-    viewer = LevelViewer(vertices, faces, segmentation, save_path)
+    viewer = LevelViewer(vertices, faces, segmentation, save_path, input_labels)
     ps.set_user_callback(viewer.callback)
     try:
         ps.show()
