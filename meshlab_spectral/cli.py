@@ -657,6 +657,7 @@ def cmd_segment(args):
     from .meshlab import fileio
     from .meshlab.filter import apply
     from .meshlab.io import load_mesh_file, save_meshset
+    from .meshlab.meshfile import up_axis_for
     from .meshlab.mlx import fill_pattern
 
     resolve_options(args.preset, dict(args.option))  # bad options before any work
@@ -700,12 +701,13 @@ def cmd_segment(args):
             names.append(name)
         if out.lower().endswith(".ply"):
             save.update({f"__ca_fs__{n}": True for n in names})
+    up = up_axis_for(args.input)  # kept with the result: a y-up OBJ's PLY is drawn y up
     for layer, path in zip(res.layer_ids, part_paths):
         ms.set_current_mesh(layer)
-        save_meshset(ms, path, **_save_options(path, args))
+        save_meshset(ms, path, up=up, **_save_options(path, args))
     if res.layer_ids:
         ms.set_current_mesh(res.mesh_id)
-    save_meshset(ms, out, **save)
+    save_meshset(ms, out, up=up, **save)
     if seg_path:
         if levels:
             text = (f"# levels {' '.join(map(str, levels))} (one column per level, one line per "
@@ -760,6 +762,7 @@ def cmd_info(args):
 
 def cmd_run(args):
     from .meshlab.io import load_mesh_file, save_meshset
+    from .meshlab.meshfile import up_axis_for
     from .meshlab.mlx import load_script, run_script
 
     out, = check_outputs([args.output], [args.input], args.overwrite, mesh_outputs=[args.output])
@@ -772,7 +775,8 @@ def cmd_run(args):
         run_script(script, lm.meshset, base_dir=base, progress=prog, overwrite=args.overwrite,
                    threads=args.threads)
     prog.close()
-    save_meshset(lm.meshset, out, overwrite=True, **_save_options(out, args))
+    save_meshset(lm.meshset, out, overwrite=True, up=up_axis_for(args.input),
+                 **_save_options(out, args))
     if not args.quiet:
         print(f"{args.input}: {len(script.steps)} filters -> {out}", file=sys.stderr)
     return EXIT_OK

@@ -141,3 +141,35 @@ def test_levels_beyond_the_hierarchy_are_named_not_skipped_silently(sample_path,
     assert summary["levels_written"] == [3]
     assert f"--levels 100000: the hierarchy has levels 1..{n} only" in r.stderr
     assert any("100000" in note for note in summary["notes"])
+
+
+def test_the_result_keeps_the_inputs_up_axis(tmp_path):
+    # A y-up OBJ segmented into a PLY was drawn from above by render and view (PLY means
+    # z up by convention); the result now says y up in its header.
+    plyfile = pytest.importorskip("plyfile")
+    import pymeshlab
+
+    from meshlab_spectral.core import synthetic
+    from meshlab_spectral.meshlab.meshfile import up_axis_for
+    from meshlab_spectral.runs.batch import run_batch
+
+    v, f, _ = synthetic.sphere_chain(2, n_rings=20, n_around=12)
+    (tmp_path / "in").mkdir()
+    obj = tmp_path / "in" / "chain.obj"
+    obj.write_text("".join(f"v {a} {b} {c}\n" for a, b, c in v)
+                   + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+    r = run("segment", obj, "o.ply", "--parts", "p{i}.ply", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for out in ("o.ply", "p0.ply"):
+        assert "up_axis y" in plyfile.PlyData.read(str(tmp_path / out)).comments
+        assert up_axis_for(tmp_path / out) == "y"
+    ms = pymeshlab.MeshSet()  # still a PLY pymeshlab reads, every face there
+    ms.load_new_mesh(str(tmp_path / "o.ply"))
+    assert ms.current_mesh().face_number() == len(f)
+    drawn = run("render", "o.ply", "o.png", "-v", cwd=tmp_path)
+    assert "drawing with y up" in drawn.stderr, drawn.stderr
+    run_batch(str(tmp_path / "in"), str(tmp_path / "b"), {"n_segments": 2}, jobs=1)
+    assert up_axis_for(tmp_path / "b" / "chain.ply") == "y"
+    again = run("segment", "o.ply", "z.ply", cwd=tmp_path)  # a PLY in: its own axis goes on
+    assert again.returncode == 0 and up_axis_for(tmp_path / "z.ply") == "y"
+    assert up_axis_for(tmp_path / "in" / "chain.obj") == "y"

@@ -22,7 +22,7 @@ import numpy as np
 from ..core.mesh_checks import check_arrays
 from ..errors import InputNotFoundError, MeshError
 from . import fileio as msio
-from .meshfile import MeshFileScan, scan_mesh_file
+from .meshfile import UP_COMMENT, MeshFileScan, scan_mesh_file
 from ..core.reprs import ShortRepr
 
 if TYPE_CHECKING:
@@ -269,7 +269,7 @@ def mesh_arrays(mesh: pymeshlab.Mesh, name: str = "input") -> tuple[NDArray, NDA
 
 
 def save_meshset(ms: pymeshlab.MeshSet, path: PathLike, *, overwrite: bool = True,
-                 **save_options) -> None:
+                 up: str | None = None, **save_options) -> None:
     """Save the current mesh atomically, with its companion files.
 
     pymeshlab writes into a private folder beside the target, under the
@@ -290,6 +290,8 @@ def save_meshset(ms: pymeshlab.MeshSet, path: PathLike, *, overwrite: bool = Tru
     ms : pymeshlab.MeshSet
     path : str or os.PathLike, its extension selects the format.
     overwrite : bool, refuse an existing file when False.
+    up : {"x", "y", "z"}, optional: the up axis of the mesh (its input's), kept in a PLY
+        output as ``comment up_axis A`` (see :func:`.meshfile.up_axis_for`).
     **save_options : passed to ``save_current_mesh``.
     """
     path = os.path.abspath(os.fspath(path))
@@ -314,6 +316,8 @@ def save_meshset(ms: pymeshlab.MeshSet, path: PathLike, *, overwrite: bool = Tru
         written = sorted(os.listdir(work))
         if ascii_name not in written:
             raise MeshError(f"cannot save {path}: pymeshlab wrote no file")
+        if up is not None and ascii_name.lower().endswith(".ply"):
+            _add_ply_comment(os.path.join(work, ascii_name), f"{UP_COMMENT} {up}")
         if ascii_name != name and ascii_name.lower().endswith(".obj"):
             _rename_mtllib(os.path.join(work, ascii_name), ascii_name, name)
         for extra in written:
@@ -341,6 +345,16 @@ def _no_space_left(folder):
     except (OSError, AttributeError):  # AttributeError: no statvfs on Windows
         return False
     return st.f_bavail * st.f_frsize < _FULL_BYTES
+
+
+def _add_ply_comment(ply_path, text):
+    """Insert ``comment {text}`` after the ``format`` line of a PLY file pymeshlab wrote."""
+    with open(ply_path, "rb") as fh:
+        data = fh.read()
+    end = data.index(b"end_header")
+    fmt = data.index(b"\n", data.index(b"format", 0, end)) + 1
+    with open(ply_path, "wb") as fh:
+        fh.write(data[:fmt] + b"comment " + text.encode("ascii") + b"\n" + data[fmt:])
 
 
 def _rename_mtllib(obj_path, old, new):

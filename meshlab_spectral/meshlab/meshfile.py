@@ -21,9 +21,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MeshFileScan", "scan_mesh_file", "MESH_FORMATS"]
+__all__ = ["MeshFileScan", "scan_mesh_file", "MESH_FORMATS", "up_axis_for", "UP_COMMENT"]
 
 MESH_FORMATS = (".ply", ".off", ".obj", ".stl")
+
+#: Formats whose convention is y up (OBJ, glTF, COLLADA, X3D/VRML); others
+#: (PLY, OFF, STL, the Princeton benchmark's meshes) are z up unless they say otherwise.
+Y_UP_FORMATS = (".obj", ".gltf", ".glb", ".dae", ".x3d", ".wrl", ".fbx")
+
+#: The PLY header comment in which the package's outputs keep their input's up axis
+#: (``comment up_axis y``): a y-up OBJ segmented into a PLY stays y up for the viewers.
+UP_COMMENT = "up_axis"
+
+
+def up_axis_for(path):
+    """The up axis of a mesh file: ``"x"``, ``"y"`` or ``"z"``.
+
+    A PLY's ``comment up_axis A`` line wins (the package writes one into its outputs);
+    otherwise the format's convention (:data:`Y_UP_FORMATS` are y up, the rest z up).
+    """
+    ext = os.path.splitext(str(path))[1].lower()
+    if ext == ".ply":
+        try:
+            with open(path, "rb") as fh:
+                for _ in range(200):  # the header's first lines
+                    parts = fh.readline().decode("ascii", "replace").split()
+                    if parts[:1] == ["end_header"]:
+                        break
+                    if parts[:2] == ["comment", UP_COMMENT] and len(parts) > 2 \
+                            and parts[2] in ("x", "y", "z"):
+                        return parts[2]
+        except OSError:
+            pass
+    return "y" if ext in Y_UP_FORMATS else "z"
 
 
 @dataclass

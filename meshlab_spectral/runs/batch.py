@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 from ..errors import MeshError, ParameterError
 from ..meshlab import fileio
-from ..meshlab.meshfile import MESH_FORMATS
+from ..meshlab.meshfile import MESH_FORMATS, up_axis_for
 
 __all__ = ["MESH_EXTENSIONS", "find_inputs", "plan_outputs", "task_key", "segment_file",
            "run_batch", "BatchSummary", "load_manifest", "BatchLock"]
@@ -192,7 +192,7 @@ def _segment_file(path, outputs, params):
         if out.endswith(".seg"):
             fileio.write_seg(lm.input_labels(res.segmentation.labels), out)
         else:
-            save_meshset(lm.meshset, out)
+            save_meshset(lm.meshset, out, up=up_axis_for(path))
         written.append({"path": out, "size": os.path.getsize(out), "sha256": _file_digest(out)})
     return {"n_faces": int(lm.n_input_faces), "n_segments": int(res.segmentation.n_segments),
             "seconds": time.perf_counter() - t, "outputs": written}

@@ -11,20 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..meshlab.meshfile import up_axis_for
 from .figure import literal_text, write_figure
 
 __all__ = ["render_views", "DEFAULT_VIEWS", "up_axis_for", "unit_box"]
 
-#: Formats whose convention is y up (OBJ, glTF, COLLADA, X3D/VRML); others
-#: (PLY, OFF, STL, the Princeton benchmark's meshes) are drawn z up.
-Y_UP_FORMATS = (".obj", ".gltf", ".glb", ".dae", ".x3d", ".wrl", ".fbx")
-
-
-def up_axis_for(path):
-    """The up axis a file's format conventionally uses: ``"y"`` or ``"z"``."""
-    import os
-
-    return "y" if os.path.splitext(str(path))[1].lower() in Y_UP_FORMATS else "z"
 
 def unit_box(vertices):
     """The vertices moved and scaled into [-1, 1]^3 (the picture is the same).
