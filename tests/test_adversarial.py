@@ -215,6 +215,47 @@ def check_native_filter_reads_a_missing_file(t, r):
     assert "does not exist" in r.stderr and "nope.png" in r.stderr, r.stderr
 
 
+def case_script_native_parameter_in_another_case(t):
+    # pymeshlab ignores 'stepsmoothnum' (MeshLab's name is stepSmoothNum) with a warning and
+    # smooths 3 steps instead of 0: the run said nothing and wrote the wrong mesh.
+    return _script_case(t, ' <filter name="Laplacian Smooth">\n'
+                        '  <Param name="stepsmoothnum" type="RichInt" value="0"/>\n </filter>')
+
+
+def check_script_native_parameter_in_another_case(t, r):
+    assert "pymeshlab ignored parameter(s) stepsmoothnum" in r.stderr, r.stderr
+    assert not (t / "work" / "out.ply").exists()
+
+
+def case_script_names_a_filter_by_its_python_name(t):
+    return _script_case(t, ' <filter name="meshing_remove_duplicate_vertices"/>\n'
+                        ' <filter name="Laplacian Smoth"/>')
+
+
+def check_script_names_a_filter_by_its_python_name(t, r):
+    # The suggestions are names a script may use (pymeshlab's own recording gives them).
+    assert "line 3: 'meshing_remove_duplicate_vertices' is pymeshlab's Python name" in r.stderr
+    assert "'Remove Duplicate Vertices'" in r.stderr, r.stderr
+    assert "line 4: unknown filter 'Laplacian Smoth' (did you mean 'Laplacian Smooth'" in r.stderr
+    assert "laplacian_smooth" not in r.stderr
+
+
+def case_script_problems_at_their_parameters_lines(t):
+    return _script_case(t, ' <filter name="Spectral Shape Index Segmentation">\n'
+                        '  <Param name="Segmnts" type="RichInt" value="3"/>\n'
+                        '  <Param name="Seed" type="RichInt" value="-5"/>\n'
+                        '  <Param name="balance" value="-1"/>\n </filter>')
+
+
+def check_script_problems_at_their_parameters_lines(t, r):
+    # An unknown parameter used to hide the value checks of the same filter, Seed=-5 was
+    # caught only at run time, and problems were reported at the filter's line.
+    for needle in ("line 4: filter 'Spectral Shape Index Segmentation' has no parameter 'Segmnts'",
+                   "line 5: filter 'Spectral Shape Index Segmentation': Seed must be between",
+                   "line 6: filter 'Spectral Shape Index Segmentation': option balance=-1"):
+        assert needle in r.stderr, (needle, r.stderr)
+
+
 def case_script_saves_over_an_existing_file(t):
     args = _script_case(t, SEGMENT_4 + ' <filter name="Save Segmentation Labels">\n'
                         '  <Param name="FileName" value="keep.seg"/>\n </filter>')
@@ -656,6 +697,12 @@ CASES = [
      4, check_native_filter_writes_outside_out_with_a_string_type),
     ("native RichOpenFile that does not exist", case_native_filter_reads_a_missing_file, 4,
      check_native_filter_reads_a_missing_file),
+    ("native parameter name in another case", case_script_native_parameter_in_another_case, 4,
+     check_script_native_parameter_in_another_case),
+    ("filter named by its Python name", case_script_names_a_filter_by_its_python_name, 4,
+     check_script_names_a_filter_by_its_python_name),
+    ("script problems at their parameters' lines", case_script_problems_at_their_parameters_lines,
+     4, check_script_problems_at_their_parameters_lines),
     ("script side output exists", case_script_side_output_exists, 4, check_script_side_output_exists),
     ("mesh problem inside a script", case_mesh_problem_inside_a_script_is_a_mesh_error, 3,
      check_mesh_problem_inside_a_script_is_a_mesh_error),

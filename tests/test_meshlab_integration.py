@@ -183,7 +183,7 @@ def test_script_with_typo_names_the_line_and_writes_nothing(sample_path, tmp_pat
     assert main(["run", str(bad), sample_path, str(out)]) == 4
     err = capsys.readouterr().err
     assert "line 9" in err and "Conditional Face Selectoin" in err
-    assert "conditional_face_selection" in err  # the close native name is suggested
+    assert "did you mean 'Conditional Face Selection'" in err  # MeshLab's name, usable in a script
     assert not out.exists() and not (tmp_path / "x.seg").exists()
 
 

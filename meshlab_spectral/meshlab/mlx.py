@@ -37,6 +37,7 @@ from __future__ import annotations
 import difflib
 import functools
 import keyword
+import logging
 import os
 import re
 import tempfile
@@ -208,6 +209,61 @@ except Exception as exc:
     if "Something really bad happened" in str(exc):
         sys.exit(17)
 """
+
+
+#: Run in a child: each named pymeshlab filter once on a sphere, and print the MeshLab name
+#: pymeshlab's own recording gives it (one JSON line per filter that ran).
+_GUI_NAME_PROBE = r"""
+import json, os, re, sys, tempfile
+import pymeshlab
+os.chdir(tempfile.mkdtemp())  # a filter that writes files writes them here
+for name in sys.argv[1:]:
+    ms = pymeshlab.MeshSet()
+    ms.create_sphere(subdiv=2)
+    try:
+        ms.apply_filter(name)
+        ms.save_filter_script("rec.mlx")
+    except Exception:
+        continue
+    found = re.findall(r'<filter name="([^"]+)"', open("rec.mlx", encoding="utf-8").read())
+    if len(found) >= 2:
+        print(json.dumps([name, found[-1]]), flush=True)
+"""
+
+
+def _gui_names(python_names, timeout=30.0):
+    """{pymeshlab function name: MeshLab's name of the filter} for those that run on a sphere
+    with their defaults (asked in a child process; the others are left out)."""
+    import json
+    import subprocess
+    import sys
+
+    if not python_names:
+        return {}
+    try:
+        out = subprocess.run([sys.executable, "-c", _GUI_NAME_PROBE, *python_names],
+                             capture_output=True, text=True, timeout=timeout,
+                             stdin=subprocess.DEVNULL).stdout
+    except subprocess.TimeoutExpired as exc:  # keep what was found before the slow one
+        out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+    names = {}
+    for line in out.splitlines():
+        try:
+            py, gui = json.loads(line)
+        except ValueError:
+            continue
+        names[py] = gui
+    return names
+
+
+def _python_function_name(name):
+    """The pymeshlab function ``name`` is, if it is one's Python name (today's or the old
+    one), else None: a script must name a filter as MeshLab does."""
+    t = _native_tables()
+    if not re.fullmatch(r"[a-z0-9_]+", name):
+        return None
+    new = t["mapping"].get(name, name)
+    return new if new in t["names"] else None
 
 
 @functools.lru_cache(maxsize=None)
@@ -468,35 +524,49 @@ def pattern_could_write(pattern: str, stem: str, path: str) -> bool:
 
 
 def _check_segment_step(step, errors):
-    """Values of a segmentation step, checked as the run will use them."""
+    """Values of a segmentation step, checked as the run will use them; each problem is
+    reported at its parameter's line."""
     from ..core.presets import PRESETS, resolve_options
-    from .curvature import resolve_curvature_method
+    from .curvature_methods import resolve_curvature_method
 
     spec = PACKAGE_FILTERS[SEGMENT_FILTER]
-    where = f"line {step.line}: filter {step.name!r}"
-    try:
-        p = {k: _value(a, spec[k][0]) for k, a in step.params.items() if "value" in a}
-    except (ValueError, KeyError):
-        return  # reported by the type check
+    p, line = {}, {}
+    for k, a in step.params.items():
+        if k not in spec or "value" not in a:
+            continue  # an unknown name is reported by the name check; the others go on
+        try:
+            p[k] = _value(a, spec[k][0])
+        except (ValueError, KeyError):
+            continue  # reported by the type check
+        line[k] = a["line"]
+
+    def where(k):
+        return f"line {line.get(k, step.line)}: filter {step.name!r}"
+
     if p.get("Segments", 0) < 0:
-        errors.append(f"{where}: Segments must be >= 0 (0 = automatic), got {p['Segments']}")
+        errors.append(f"{where('Segments')}: Segments must be >= 0 (0 = automatic), "
+                      f"got {p['Segments']}")
+    if "Seed" in p and not (isinstance(p["Seed"], int) and 0 <= p["Seed"] < 2 ** 32):
+        errors.append(f"{where('Seed')}: Seed must be between 0 and 2**32 - 1, got {p['Seed']}")
     preset = p.get("Preset") or None
     if preset is not None and preset not in PRESETS:
-        errors.append(f"{where}: unknown Preset {preset!r}; choose one of {sorted(PRESETS)}")
+        errors.append(f"{where('Preset')}: unknown Preset {preset!r}; choose one of "
+                      f"{sorted(PRESETS)}")
         return
     if p.get("CurvatureMethod"):
         try:
             resolve_curvature_method(p["CurvatureMethod"])
         except ParameterError as exc:
-            errors.append(f"{where}: {exc}")
+            errors.append(f"{where('CurvatureMethod')}: {exc}")
     attr = p.get("Attribute", "segment")
     if not _IDENT.match(str(attr)):
-        errors.append(f"{where}: Attribute {attr!r} must be a muparser identifier (letters, "
-                      "digits, underscore; not starting with a digit)")
-    try:
-        resolve_options(preset or "default", {k: v for k, v in p.items() if k in OPTION_DOCS})
-    except ParameterError as exc:
-        errors.append(f"{where}: {exc}")
+        errors.append(f"{where('Attribute')}: Attribute {attr!r} must be a muparser identifier "
+                      "(letters, digits, underscore; not starting with a digit)")
+    for k in [k for k in p if k in OPTION_DOCS]:
+        try:
+            resolve_options(preset or "default", {k: p[k]})
+        except ParameterError as exc:
+            errors.append(f"{where(k)}: {exc}")
 
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -539,6 +609,14 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
         if step.name in PACKAGE_FILTERS:
             _check_package_step(step, base_dir, rules, errors)
             continue
+        python_name = _python_function_name(step.name)
+        if python_name is not None:
+            gui = _gui_names([python_name]).get(python_name)
+            errors.append(f"line {step.line}: {step.name!r} is pymeshlab's Python name of a "
+                          "filter; a script names filters as MeshLab does"
+                          + (f": {gui!r}" if gui else " (its Filters menu)")
+                          + " (pymeshlab's script runner finds no filter by a Python name)")
+            continue
         native, confirm = _resolve_native(step.name)
         if confirm and not _pymeshlab_knows(step.name):
             native = None
@@ -557,10 +635,14 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
             continue
         if native is None:
             known = list(PACKAGE_FILTERS)
-            close = difflib.get_close_matches(_python_name(step.name),
-                                              list(_native_tables()["mapping"]), n=3)
+            table = _native_tables()["mapping"]
+            close = [table[c] for c in difflib.get_close_matches(_python_name(step.name),
+                                                                 list(table), n=3)]
+            # Suggest what a script may use: MeshLab's names, as pymeshlab records them.
+            gui = _gui_names(close)
+            named = [repr(gui[c]) for c in close if c in gui]
             errors.append(f"line {step.line}: unknown filter {step.name!r}"
-                          + (f" (close native filters: {', '.join(close)})" if close else "")
+                          + (f" (did you mean {' or '.join(named)}?)" if named else "")
                           + f"; package filters: {', '.join(known)}; native filters are MeshLab's "
                             "GUI names as saved by MeshLab or pymeshlab's save_filter_script")
             continue
@@ -589,8 +671,14 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
             _bind_file_value(attrs, rules, base_dir, errors)
         step.xml = _serialize(step)
     if errors:
+        errors.sort(key=_line_of)  # in the order of the file
         raise ScriptError(f"{path}: {len(errors)} problem(s), nothing was run:\n  " + "\n  ".join(errors))
     return FilterScript(path, steps, base_dir, overwrite)
+
+
+def _line_of(message):
+    match = re.match(r"line (\d+)", message)
+    return int(match.group(1)) if match else 0
 
 
 def _bind_file_value(attrs, rules, base_dir, errors):
@@ -660,22 +748,44 @@ def _value(attrs, ptype):
     return v
 
 
+def _flush_c_stdout():
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to ask (not on Linux/macOS)
+        pass
+
+
 class _quiet_stdout:
-    """Silence C-level stdout (file descriptor 1) for the duration of a block."""
+    """Keep C-level stdout and stderr (file descriptors 1 and 2) of a block off the
+    terminal; what was printed is ``.text`` afterwards (pymeshlab writes its chatter and
+    its warnings there)."""
 
     def __enter__(self):
         import sys
 
         sys.stdout.flush()
-        self.saved = os.dup(1)
-        self.null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(self.null, 1)
+        sys.stderr.flush()
+        self.saved = [os.dup(1), os.dup(2)]
+        self.sink = tempfile.TemporaryFile()
+        os.dup2(self.sink.fileno(), 1)
+        os.dup2(self.sink.fileno(), 2)
+        self.text = ""
         return self
 
     def __exit__(self, *exc):
-        os.dup2(self.saved, 1)
-        os.close(self.saved)
-        os.close(self.null)
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        _flush_c_stdout()  # what the buffers hold belongs to the block
+        for fd, saved in zip((1, 2), self.saved):
+            os.dup2(saved, fd)
+            os.close(saved)
+        self.sink.seek(0)
+        self.text = self.sink.read(1 << 20).decode("utf-8", "replace")
+        self.sink.close()
         return False
 
 
@@ -812,10 +922,21 @@ def _run_native(ms, step):
     try:
         with open(tmp, "w") as fh:
             fh.write("<!DOCTYPE FilterScript>\n<FilterScript>\n" + step.xml + "\n</FilterScript>\n")
-        with _quiet_stdout():  # pymeshlab prints each filter it reads
+        with _quiet_stdout() as printed:  # pymeshlab prints each filter it reads
             ms.clear_filter_script()
             ms.load_filter_script(tmp)
             ms.apply_filter_script()
+        chatter = re.compile(r"^(FilterScript|Reading filter with name .*)$")
+        for line in printed.text.splitlines():
+            if line.strip() and not chatter.match(line.strip()):
+                logging.getLogger("meshlab_spectral").info("pymeshlab: %s", line.strip())
+        ignored = re.findall(r"parameter (\S+) not required by filter", printed.text)
+        if ignored:
+            # pymeshlab ran the filter without these values (a name in another case than
+            # MeshLab's, say): the result is not what the script asked for.
+            raise ScriptError(f"pymeshlab ignored parameter(s) {', '.join(ignored)}: the "
+                              "filter ran with its defaults for them; write each name exactly "
+                              "as MeshLab does (case matters, e.g. stepSmoothNum)")
     finally:
         os.remove(tmp)
 
