@@ -887,7 +887,8 @@ def cmd_batch(args):
     try:
         summary = run_batch(args.input, args.output, params, jobs=args.jobs, fmt=args.format,
                             timeout=args.timeout, memory_limit_mb=args.memory_limit,
-                            dask_client=client, retry_failed=args.retry_failed, progress=prog)
+                            dask_client=client, retry_failed=args.retry_failed, progress=prog,
+                            threads=args.threads)
     finally:
         prog.close()
         if client is not None:

@@ -228,3 +228,33 @@ def test_a_hand_edited_record_cannot_drop_an_input(tmp_path, sample_path, capsys
     # the batch's own records pass its own check: a rerun skips everything, no warning
     again = run_batch(str(src), str(out), PARAMS, jobs=1, fmt="seg")
     assert (again.done, again.skipped, again.problems) == (0, 3, [])
+
+
+def test_batch_threads_reach_each_segmentation(tmp_path, sample_path, monkeypatch):
+    # batch --threads was accepted and ignored: every mesh ran with one BLAS thread.
+    import meshlab_spectral.cli as cli
+    import meshlab_spectral.meshlab.filter as filt
+    import meshlab_spectral.runs.batch as batch
+
+    seen = {}
+    real_run_batch = batch.run_batch
+
+    def spy_run_batch(*args, **kwargs):
+        seen["run_batch"] = kwargs.get("threads")
+        return real_run_batch(*args, **kwargs)
+
+    monkeypatch.setattr(batch, "run_batch", spy_run_batch)
+    src = make_inputs(tmp_path / "in", sample_path, 1)
+    assert cli.main(["batch", str(src), str(tmp_path / "out"), "-k", "3", "--threads", "2",
+                     "-j", "1", "-q"]) == 0
+    assert seen["run_batch"] == 2
+    real_apply = filt.apply
+
+    def spy_apply(*args, **kwargs):
+        seen["apply"] = kwargs.get("threads")
+        return real_apply(*args, **kwargs)
+
+    monkeypatch.setattr(filt, "apply", spy_apply)
+    batch.segment_file(str(src / "m0.ply"), [str(tmp_path / "x.seg")], batch.normalize_params(PARAMS),
+                       threads=2)
+    assert seen["apply"] == 2

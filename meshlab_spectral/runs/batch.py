@@ -150,7 +150,7 @@ def task_key(path, params):
     return hashlib.sha256((_file_digest(path) + blob).encode()).hexdigest()
 
 
-def segment_file(path, outputs, params):
+def segment_file(path, outputs, params, threads=1):
     """Segment one file and write its outputs (runs in a worker).
 
     Parameters
@@ -170,14 +170,14 @@ def segment_file(path, outputs, params):
     types can abort the Dask client that unpickles it).
     """
     try:
-        return _segment_file(path, outputs, params)
+        return _segment_file(path, outputs, params, threads)
     except (MeshError, ParameterError, MemoryError):
         raise
     except Exception as exc:
         raise RuntimeError(f"{type(exc).__name__}: {exc}") from None
 
 
-def _segment_file(path, outputs, params):
+def _segment_file(path, outputs, params, threads=1):
     from ..meshlab.filter import apply
     from ..meshlab.io import load_mesh_file, save_meshset
 
@@ -185,7 +185,7 @@ def _segment_file(path, outputs, params):
     lm = load_mesh_file(path)
     res = apply(lm.meshset, n_segments=params.get("n_segments"), preset=params["preset"],
                 curvature_method=params["curvature_method"], repair=params.get("repair", True),
-                seed=params.get("seed", 0), face_groups=lm.face_of_triangle,
+                seed=params.get("seed", 0), face_groups=lm.face_of_triangle, threads=threads,
                 **params.get("options", {}))
     written = []
     for out in outputs:
@@ -392,7 +392,8 @@ def _check_limits(timeout, memory_limit_mb):
 
 
 def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
-              memory_limit_mb=None, dask_client=None, retry_failed=False, progress=None):
+              memory_limit_mb=None, dask_client=None, retry_failed=False, progress=None,
+              threads=1):
     """Segment every mesh of ``source`` into ``out_dir`` (rules: module doc).
 
     Parameters
@@ -407,6 +408,8 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
     dask_client : dask.distributed.Client, optional; sends the tasks to its cluster.
     retry_failed : bool, redo inputs that failed before with the same key.
     progress : callable(done, total), optional.
+    threads : int, BLAS threads inside each mesh's segmentation (not part of the task key:
+        the same settings give the same labels).
 
     Returns
     -------
@@ -482,11 +485,12 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
 
         try:
             if dask_client is not None:
-                _run_dask(dask_client, todo, params, on_done)
+                _run_dask(dask_client, todo, params, on_done, threads)
             elif todo:
                 from .pool import run_tasks
 
-                tasks = [(rel, (path, outs, params), {}) for rel, path, outs, _ in todo]
+                tasks = [(rel, (path, outs, params), {"threads": threads})
+                         for rel, path, outs, _ in todo]
                 run_tasks(segment_file, tasks, jobs, timeout=timeout,
                           memory_limit_mb=memory_limit_mb,
                           on_result=lambda r: on_done(r.key, r.ok, r.value, r.error, r.seconds))
@@ -514,15 +518,15 @@ def _compact(out_dir, manifest):
     fileio.write_text(os.path.join(out_dir, MANIFEST), text)
 
 
-def _run_dask(client, todo, params, on_done):
+def _run_dask(client, todo, params, on_done, threads=1):
     """Submit every mesh to a Dask cluster; lost workers' tasks are rerun by Dask."""
     from distributed import as_completed
 
     futures = {}
     for rel, path, outs, key in todo:
         # key= makes resubmission idempotent; pure=False would duplicate work.
-        fut = client.submit(segment_file, path, outs, params, key=f"mls-{key[:32]}-{len(futures)}",
-                            retries=1)
+        fut = client.submit(segment_file, path, outs, params, threads,
+                            key=f"mls-{key[:32]}-{len(futures)}", retries=1)
         futures[fut] = rel
     for fut in as_completed(list(futures)):
         rel = futures[fut]
