@@ -339,6 +339,9 @@ def _build_parser():
     r.add_argument("--ascii", action="store_true", help="write PLY as text")
     r.add_argument("--threads", type=_threads_arg, default=1, metavar="N",
                    help="BLAS/OpenMP threads inside the segmentation steps")
+    r.add_argument("--timeout", type=_positive_or_none("seconds"), default=None,
+                   help="stop the run after this many seconds (also inside a native filter), "
+                        "or 'none'")
     _add_common(r)
 
     v = sub.add_parser("render", formatter_class=_Formatter,
@@ -769,12 +772,17 @@ def cmd_run(args):
     base = os.path.dirname(out)
     # The whole script, including where it writes, is validated before anything runs.
     script = load_script(args.script, base_dir=base, overwrite=args.overwrite)
-    lm = load_mesh_file(args.input)
-    prog = Progress(f"running {os.path.basename(args.script)}", enabled=not args.quiet)
-    with _quiet_fds(args.quiet):
-        run_script(script, lm.meshset, base_dir=base, progress=prog, overwrite=args.overwrite,
-                   threads=args.threads)
-    prog.close()
+    watchdog = _Watchdog(args.timeout, f"run {args.script}") if args.timeout else None
+    try:
+        lm = load_mesh_file(args.input)
+        prog = Progress(f"running {os.path.basename(args.script)}", enabled=not args.quiet)
+        with _quiet_fds(args.quiet):
+            run_script(script, lm.meshset, base_dir=base, progress=prog,
+                       overwrite=args.overwrite, threads=args.threads, hard_signals=True)
+        prog.close()
+    finally:
+        if watchdog is not None:
+            watchdog.stop()
     save_meshset(lm.meshset, out, overwrite=True, up=up_axis_for(args.input),
                  **_save_options(out, args))
     if not args.quiet:
@@ -938,6 +946,39 @@ def _configure_logging(verbose, quiet):
     log.addHandler(handler)
     log.setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
     return handler
+
+
+_WATCHDOG = r"""
+import os, signal, sys, time
+pid, seconds, what = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+deadline = time.monotonic() + seconds
+while time.monotonic() < deadline:
+    time.sleep(min(0.5, max(deadline - time.monotonic(), 0.01)))
+    if os.getppid() != pid:  # the run ended (this process was handed to init)
+        sys.exit(0)
+sys.stderr.write(f"meshlab-spectral: {what}: time limit of {seconds:g} s reached, stopping "
+                 "(OUT is not written)\n")
+sys.stderr.flush()
+os.kill(pid, signal.SIGTERM)
+"""
+
+
+class _Watchdog:
+    """A child process that sends SIGTERM to this one after ``seconds``.
+
+    A timer inside this process would wait for pymeshlab: a native filter does not return
+    to Python (nor let another Python thread run) until it is done.
+    """
+
+    def __init__(self, seconds, what):
+        import subprocess
+
+        self.proc = subprocess.Popen([sys.executable, "-c", _WATCHDOG, str(os.getpid()),
+                                      repr(float(seconds)), what], stdin=subprocess.DEVNULL)
+
+    def stop(self):
+        self.proc.kill()
+        self.proc.wait()
 
 
 def _terminate(signum, frame):

@@ -339,3 +339,36 @@ def test_a_one_part_result_says_why_and_what_to_try(tmp_path, chain_ply):
     assert "1 part" not in two.stderr and json.loads((tmp_path / "p.json").read_text())["hint"] == ""
     counted = run(["segment", "ball.ply", "q.ply", "-k", "1", "-q"], tmp_path)
     assert "1 part:" not in counted.stderr  # asked for: nothing to explain
+
+
+_ENDLESS_SMOOTHING = ('<!DOCTYPE FilterScript>\n<FilterScript>\n <filter name="Laplacian Smooth">\n'
+                      '  <Param name="stepSmoothNum" type="RichInt" value="2000000000"/>\n'
+                      ' </filter>\n</FilterScript>\n')
+
+
+def test_run_stops_at_its_time_limit_inside_a_native_filter(tmp_path, chain_ply):
+    # 'run' had no time limit, and a native filter does not return to Python until done.
+    (tmp_path / "s.mlx").write_text(_ENDLESS_SMOOTHING)
+    r = run(["run", "s.mlx", chain_ply, "o.ply", "--timeout", "2"], tmp_path, timeout=120)
+    assert r.returncode != 0 and "time limit of 2 s reached" in r.stderr, r.stderr
+    assert not (tmp_path / "o.ply").exists()
+    assert [p.name for p in tmp_path.iterdir() if "tmp" in p.name] == []
+
+
+def test_sigterm_ends_run_while_a_native_filter_runs(tmp_path, chain_ply):
+    # The package's SIGTERM handler waited for pymeshlab: SIGTERM was ignored for minutes.
+    import signal
+    import time
+
+    (tmp_path / "s.mlx").write_text(_ENDLESS_SMOOTHING)
+    proc = subprocess.Popen([CLI, "run", "s.mlx", str(chain_ply), "o.ply"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(4)  # loaded, validated, inside the smoothing
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("SIGTERM did not end the run within 30 s")
+    assert proc.returncode != 0 and not (tmp_path / "o.ply").exists()

@@ -795,7 +795,7 @@ def _resolve(path, base_dir):
 
 def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike | None = None,
                progress: Progress | None = None, overwrite: bool | None = None,
-               threads: int | None = 1) -> list:
+               threads: int | None = 1, hard_signals: bool = False) -> list:
     """Execute a validated script on ``ms``.
 
     Parameters
@@ -807,6 +807,10 @@ def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike |
     progress : callable(done, total), optional.
     overwrite : bool, let save steps replace files (default: as validated).
     threads : int or None, BLAS threads during segmentation steps.
+    hard_signals : bool, let SIGTERM and SIGINT end the process at once while a native
+        filter runs (pymeshlab does not return to Python until the filter is done, so a
+        Python handler would wait for it: a 2e9-step smoothing ignored SIGTERM). For
+        command lines; the caller's handlers are restored after each filter.
 
     Returns
     -------
@@ -838,7 +842,8 @@ def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike |
         where = f"{script.path} line {step.line}: filter {step.name!r}"
         try:
             if step.native is not None:
-                _run_native(ms, step)
+                with _default_signals(hard_signals):
+                    _run_native(ms, step)
                 outputs.append(None)
             elif step.name == SEGMENT_FILTER:
                 last = apply(ms, **_segment_arguments(step), threads=threads)
@@ -912,6 +917,35 @@ class _folder_handle:
 
     def __exit__(self, *exc):
         os.close(self.fd)
+        return False
+
+
+class _default_signals:
+    """SIGTERM and SIGINT at their default action (end the process) for a block, when
+    ``enabled`` and in the main thread; the previous handlers come back after it."""
+
+    SIGNALS = ("SIGTERM", "SIGINT")
+
+    def __init__(self, enabled):
+        import threading
+
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.saved = {}
+
+    def __enter__(self):
+        import signal
+
+        if self.enabled:
+            for name in self.SIGNALS:
+                num = getattr(signal, name)
+                self.saved[num] = signal.signal(num, signal.SIG_DFL)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for num, handler in self.saved.items():
+            signal.signal(num, handler)
         return False
 
 
