@@ -119,3 +119,30 @@ def test_a_coarse_curve_is_not_a_sharp_crease():
     assert (theta > 25.0).sum() > 20 and theta.max() < 45.0
     assert not dg.sharp_creases(v, f, links, np.radians(25.0)).any()
     assert not dg.sharp_creases(v, f, links, np.radians(45.0)).any()
+
+
+def test_nearest_face_of_another_component_matches_brute_force():
+    # The linking of components asks, for every face, the nearest centroid in another
+    # component; checked against all pairs, including faces whose 128 nearest are their own
+    # component's (the per-component fallback) and many small components.
+    from meshlab_spectral.core.dual_graph import _cross_component_nearest
+
+    rng = np.random.default_rng(3)
+    cases = []
+    big = rng.normal(size=(1500, 3)) * 0.1  # one dense cluster far from two small ones
+    cases.append((np.vstack([big, rng.normal(size=(6, 3)) + 5, rng.normal(size=(4, 3)) - 5]),
+                  np.r_[np.zeros(1500, int), np.ones(6, int), np.full(4, 2)]))
+    pts = rng.uniform(size=(900, 3))
+    cases.append((pts, rng.integers(0, 45, size=900)))
+    for centers, comp in cases:
+        n_comp = int(comp.max()) + 1
+        full = np.linalg.norm(centers[:, None] - centers[None], axis=2)
+        full[comp[:, None] == comp[None]] = np.inf
+        truth = full.min(axis=1)
+        for reach, exact in ((np.inf, None), (0.05, comp > 0), (0.05, None)):
+            d, j = _cross_component_nearest(centers, comp, n_comp, reach=reach, exact=exact)
+            want = (truth <= reach) | (False if exact is None else exact)
+            assert np.array_equal(j >= 0, want), reach
+            assert np.allclose(d[want], truth[want]) and np.all(np.isinf(d[~want]))
+            assert np.all(comp[j[want]] != comp[want])
+            assert np.allclose(np.linalg.norm(centers[want] - centers[j[want]], axis=1), d[want])

@@ -250,7 +250,8 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
         speck = comp_area < speck_fraction * comp_area.sum()
         if speck.all():
             speck[:] = False  # nothing else to hold on to
-        d, j = _cross_component_nearest(centers, comp, n_comp)
+        d, j = _cross_component_nearest(centers, comp, n_comp, reach=proximity * radius,
+                                        exact=speck[comp])
         ok = j >= 0
         holds = ok & speck[comp]  # every face of a speck holds its nearest outside face
         close = ok & ~holds & (d <= proximity * radius)
@@ -266,30 +267,52 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
     return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds), edges)
 
 
-def _cross_component_nearest(centers, comp, n_comp, exact_limit=50_000_000):
+def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     """For each face, distance to and index of the nearest face centroid in another
-    component: exact (a tree of the other components per component) unless
-    ``n_comp * n_faces`` exceeds ``exact_limit``, then among the 32 nearest."""
+    component, where that distance is at most ``reach`` or ``exact`` is set for the face
+    (inf and -1 elsewhere).
+
+    One tree of all faces, asked for 16 nearest, then 4x more for the faces that found
+    only their own component's and may still find one in reach (a face of a component
+    of ``m`` faces always finds one among ``m + 1``). The previous method, a tree of all
+    the other components per component, spent 5 of 7 s on a mesh of 45 components.
+
+    Parameters
+    ----------
+    centers : (n_faces, 3) float array
+    comp : (n_faces,) int array, component of each face, 0..n_comp-1.
+    n_comp : int
+    reach : float, distances beyond it are not needed (unless ``exact``).
+    exact : (n_faces,) bool array, optional: faces that need their nearest at any distance.
+    """
     from scipy.spatial import cKDTree
 
     n = centers.shape[0]
     dist = np.full(n, np.inf)
     idx = np.full(n, -1, np.int64)
-    if n_comp * n <= exact_limit:
-        for c in range(n_comp):
-            mine = comp == c
-            rest = np.flatnonzero(~mine)
-            if rest.size:
-                dist[mine], j = cKDTree(centers[rest]).query(centers[mine])
-                idx[mine] = rest[j]
+    if n_comp < 2 or n == 0:
         return dist, idx
-    kk = min(32, n)
-    d, j = cKDTree(centers).query(centers, k=kk)
-    other = comp[j] != comp[:, None]
-    first = np.argmax(other, axis=1)
-    found = other[np.arange(n), first]
-    dist[found] = d[np.arange(n), first][found]
-    idx[found] = j[np.arange(n), first][found]
+    exact = np.zeros(n, bool) if exact is None else np.asarray(exact, bool)
+    tree = cKDTree(centers)
+    todo = np.arange(n)
+    k = 16
+    while todo.size:
+        k = min(k, n)
+        d, j = tree.query(centers[todo], k=k)
+        d, j = d.reshape(todo.size, k), j.reshape(todo.size, k)
+        other = comp[j] != comp[todo][:, None]
+        found = other.any(axis=1)
+        first = np.argmax(other, axis=1)  # neighbours come sorted by distance
+        rows = np.flatnonzero(found)
+        keep = exact[todo[rows]] | (d[rows, first[rows]] <= reach)
+        dist[todo[rows[keep]]] = d[rows[keep], first[rows[keep]]]
+        idx[todo[rows[keep]]] = j[rows[keep], first[rows[keep]]]
+        # Not found yet: still wanted if exact, or if the k nearest are all within reach.
+        again = ~found & (exact[todo] | (d[:, -1] <= reach))
+        todo = todo[again]
+        if k == n:
+            break
+        k *= 4
     return dist, idx
 
 
