@@ -1,7 +1,5 @@
 """``python -m meshlab_spectral`` = the ``meshlab-spectral`` command."""
 
-import sys
+from .cli import entry
 
-from .cli import main
-
-sys.exit(main())
+entry()

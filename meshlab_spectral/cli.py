@@ -982,8 +982,18 @@ class _Watchdog:
 
 
 def _terminate(signum, frame):
-    # SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary files.
+    # SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary files. Further
+    # signals are ignored from here on: a second one during that clean-up (a repeated
+    # Ctrl-C) ended in a bare KeyboardInterrupt and could leave a temporary file.
+    # (A no-op handler, not SIG_IGN: a signal already on its way to a handler set to
+    # SIG_IGN surfaces as "OSError: Signal 15 ignored due to race condition".)
+    for num in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(num, _ignore)
     raise KeyboardInterrupt
+
+
+def _ignore(signum, frame):
+    pass
 
 
 #: OSError numbers that describe the machine (reported as such, exit 1), not a bug.
@@ -1010,14 +1020,49 @@ def _parse_with_suggestions(parser, sub, argv):
                   + (f" ({'; '.join(hints)})" if hints else ""))
 
 
+#: True when this process is the command (``entry``): nothing runs after the command, so
+#: the signal handlers it set are not handed back (a third Ctrl-C would then kill the
+#: process on its way out with a bare KeyboardInterrupt).
+_CONSOLE = False
+
+
+def entry():
+    """The console script: ``sys.exit(main())``, the process being the command."""
+    global _CONSOLE
+    _CONSOLE = True
+    code = main()
+    # The interpreter's shutdown puts the default handlers back: a signal arriving then (the
+    # second of two quick ones, delivered to any thread) killed the process by SIGINT after
+    # it had said "interrupted". Nothing is left to do: leave without that shutdown.
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    logging.shutdown()
+    os._exit(code)
+
+
 def main(argv=None):
+    """The ``meshlab-spectral`` command; returns its exit code."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # one that came outside the command's own handling
+        try:
+            print("meshlab-spectral: interrupted", file=sys.stderr)
+        except KeyboardInterrupt:
+            pass
+        return EXIT_INTERRUPTED
+
+
+def _main(argv):
     parser, sub = _build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parse_with_suggestions(parser, sub, argv)
     args.argv = argv
     handler = _configure_logging(args.verbose, args.quiet)
-    previous = signal.signal(signal.SIGTERM, _terminate) \
-        if threading_is_main() else None
+    previous = {num: signal.signal(num, _terminate) for num in (signal.SIGTERM, signal.SIGINT)} \
+        if threading_is_main() else {}
     try:
         return COMMANDS[args.command](args)
     except FileExistsError as exc:
@@ -1059,8 +1104,9 @@ def main(argv=None):
               "report it with the command; -v shows the traceback)", file=sys.stderr)
         return EXIT_FAILED
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for num, handler_before in previous.items():
+            if not _CONSOLE:  # a caller's process goes on: its handlers come back
+                signal.signal(num, handler_before)
         if handler is not None:
             log.removeHandler(handler)
 
@@ -1072,4 +1118,4 @@ def threading_is_main():
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -113,7 +113,7 @@ def test_resume_after_the_batch_is_killed(tmp_path, sample_path):
     assert not [p for p in out.iterdir() if ".tmp-" in p.name]
 
 
-def _block_first_attempt(path, outputs, params):
+def _block_first_attempt(path, outputs, params, threads=1):
     """m0's first attempt blocks until its worker is killed; every call records its pid."""
     marker = os.path.join(os.path.dirname(outputs[0]), "..", "m0-first-attempt")
     if os.path.basename(path) == "m0.ply" and not os.path.exists(marker):
@@ -122,7 +122,7 @@ def _block_first_attempt(path, outputs, params):
         while True:
             time.sleep(0.5)
     from meshlab_spectral.runs.batch import segment_file
-    return {**segment_file(path, outputs, params), "pid": os.getpid()}
+    return {**segment_file(path, outputs, params, threads), "pid": os.getpid()}
 
 
 def test_dask_redoes_the_meshes_of_a_killed_worker(tmp_path, sample_path, monkeypatch):

@@ -372,3 +372,29 @@ def test_sigterm_ends_run_while_a_native_filter_runs(tmp_path, chain_ply):
         proc.kill()
         raise AssertionError("SIGTERM did not end the run within 30 s")
     assert proc.returncode != 0 and not (tmp_path / "o.ply").exists()
+
+
+def test_two_quick_interrupts_end_cleanly(tmp_path, sample_path):
+    # A second signal during the clean-up of the first ended in a bare KeyboardInterrupt.
+    import signal
+    import time
+
+    for i, delay in enumerate((0.2, 0.5, 0.8, 1.1)):
+        out = tmp_path / f"o{i}.ply"
+        proc = subprocess.Popen([CLI, "segment", str(sample_path), str(out), "--seg",
+                                 str(tmp_path / f"o{i}.seg"), "-q"], cwd=tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGINT):
+            if proc.poll() is None:
+                proc.send_signal(sig)
+            time.sleep(0.002)
+        _, err = proc.communicate(timeout=60)
+        assert "Traceback" not in err, err
+        if proc.returncode == -signal.SIGTERM:  # still starting Python: nothing was written
+            assert not out.exists() and err == ""
+            continue
+        assert proc.returncode in (0, 130), (proc.returncode, err)
+        if proc.returncode == 130:
+            assert "interrupted" in err
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
