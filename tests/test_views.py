@@ -213,11 +213,11 @@ let saved = null, name = null;
 const button = {style: {}};
 const anchor = {click() {}};
 const gd = {layout: {sliders: [{active: active, steps: JSON.parse(stepsJson)}]},
-            parentNode: {style: {}, appendChild() {}}};
+            parentNode: {style: {}, appendChild() {}}, on() {}};
 global.document = {getElementById: () => gd,
                    createElement: (t) => (t === 'button' ? button : anchor)};
 global.window = {location: {hash: ''}};
-global.Plotly = {update() {}};
+global.Plotly = {update() {}, restyle() {}};
 global.Blob = function (parts) { this.text = parts.join(''); };
 global.URL = {createObjectURL: (b) => { saved = b.text; return 'blob:x'; }};
 eval(script);
@@ -252,8 +252,8 @@ def test_the_pages_save_button_writes_one_label_per_input_face(tmp_path):
     start = html.index("var STEM =")
     script = html[start:html.index("})();", start) + len("})();")]
     (tmp_path / "script.js").write_text(script)
-    steps = figure(m.vertex_matrix(), m.face_matrix(), seg).to_plotly_json()["layout"][
-        "sliders"][0]["steps"]
+    steps = figure(m.vertex_matrix(), m.face_matrix(), seg, level_colours=False
+                   ).to_plotly_json()["layout"]["sliders"][0]["steps"]
     (tmp_path / "steps.json").write_text(json.dumps(steps))
     (tmp_path / "harness.js").write_text(_PAGE_HARNESS)
     for k in (2, 3):
@@ -265,3 +265,44 @@ def test_the_pages_save_button_writes_one_label_per_input_face(tmp_path):
         assert got["name"] == f"cube_{k}.seg"
         labels = [int(x) for x in got["text"].split()]
         assert labels == lm.input_labels(seg.labels_at(k)).tolist() and len(labels) == 6
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="needs node to run the page's script")
+def test_a_big_mesh_is_shown_simplified_and_saved_per_input_face(chain_mesh, tmp_path):
+    # A 1.1M-face page was 69 MB: big meshes are shown simplified (each shown face an input
+    # face with its label), the page says so, and the saved level still has every face.
+    pytest.importorskip("plotly")
+    import json
+
+    import meshlab_spectral as mls
+    from meshlab_spectral.views.html import display_mesh, figure, write_html
+
+    ms = mls.load_meshset(str(chain_mesh))
+    m = ms.current_mesh()
+    v, f = m.vertex_matrix(), m.face_matrix()
+    seg = mls.segment_meshset(ms, 3)
+    dv, df, kept = display_mesh(v, f, max_faces=1500)
+    assert df.shape[0] <= 1500 < f.shape[0] and np.unique(kept).size == kept.size
+    # it looks like the input: the same extent and nearly the same area
+    def area(vv, ff):
+        return 0.5 * np.linalg.norm(np.cross(vv[ff[:, 1]] - vv[ff[:, 0]],
+                                             vv[ff[:, 2]] - vv[ff[:, 0]]), axis=1).sum()
+
+    assert abs(area(dv.astype(float), df) / area(v, f) - 1) < 0.1
+    assert np.allclose(np.ptp(dv, axis=0), np.ptp(v, axis=0), rtol=0.1)
+    page = tmp_path / "big.html"
+    write_html(v, f, seg, str(page), title="chain", stem="chain", max_faces=1500)
+    html = page.read_text()
+    assert f"shown simplified: {df.shape[0]:,} of {f.shape[0]:,} faces" in html
+    start = html.index("var STEM =")
+    (tmp_path / "script.js").write_text(html[start:html.index("})();", start) + len("})();")])
+    steps = figure(v, f, seg, level_colours=False, max_faces=1500).to_plotly_json()[
+        "layout"]["sliders"][0]["steps"]
+    (tmp_path / "steps.json").write_text(json.dumps(steps))
+    (tmp_path / "harness.js").write_text(_PAGE_HARNESS)
+    out = subprocess.run(["node", str(tmp_path / "harness.js"), str(tmp_path / "script.js"),
+                          str(tmp_path / "steps.json"), "1"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    labels = [int(x) for x in json.loads(out.stdout)["text"].split()]
+    assert labels == seg.labels_at(2).tolist()
