@@ -42,7 +42,7 @@ from meshlab_spectral.meshlab import fileio
 from meshlab_spectral.meshlab.curvature import principal_curvatures
 from meshlab_spectral.meshlab.meshfile import scan_mesh_file
 
-#: The surface-scale option values measured in the README.
+#: The surface-scale option values measured in docs/results.md.
 CURVATURE_SCALE, BEND_SCALE = 0.02, 0.006
 SIGNALS = ("si_one_ring", "si_surface", "concave_edge", "concave_surface")
 

@@ -101,7 +101,7 @@ _PRESETS = {
 }
 
 #: The package's default: the paper's framework with the ingredients that
-#: earned their place on the tuning half of the benchmark (see README,
+#: earned their place on the tuning half of the benchmark (see docs/method.md,
 #: "Presets" and benchmarks/results/ablation):
 #: - concavity: dihedral factor exp(-20 theta / pi) on concave edges (parts
 #:   meet at concave creases: the minima rule), on top of the shape-index rule;
@@ -122,7 +122,7 @@ _PRESETS["default"] = dict(
     # The surface-scale signals (curvature_scale, bend_scale, volume="area",
     # one_hierarchy) are options, not the default: measured on all 190
     # development models and their four re-triangulations they did not beat
-    # the per-triangle default (README "Parts that follow the shape").
+    # the per-triangle default (docs/results.md "Parts that follow the shape").
     concavity=20.0,
     edge_length=True,
     split_order="cheeger",
@@ -149,7 +149,7 @@ _PRESETS["default"] = dict(
     coarsen=3000,
     coarsen_above=5000,
     # Real-world meshes: non-manifold fans, nearby components and specks are
-    # linked (README "Defects and components"); no development model has any.
+    # linked (docs/real-meshes.md); no development model has any.
     link_components=True,
     explore=2.0,
 )
@@ -161,10 +161,10 @@ _PRESETS["default"] = dict(
 #: similarity. The line length keeps out the isolated bent edges of coarse
 #: organic meshes (the cow's longest line is 0.8 radii, the fandisk's network
 #: 35). Not the default: on the benchmark's mechanical parts people do not cut
-#: along every feature line (README "Defects and components").
+#: along every feature line (docs/real-meshes.md).
 _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01, sharp_line=2.0)
 
-#: Every signal at a fixed surface scale (README "Parts that follow the shape"):
+#: Every signal at a fixed surface scale (docs/results.md "Parts that follow the shape"):
 #: curvature over 2 % of sqrt(area) from the dihedral angles, concave creases
 #: also read over 0.6 %, parts weighed by area with equal-area aggregates, and
 #: one hierarchy (-k K is level K of the automatic run). Measured on the 190

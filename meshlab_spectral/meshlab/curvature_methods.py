@@ -22,7 +22,7 @@ CURVATURE_METHODS = (
 )
 
 
-#: Chosen by measurement (README "Curvature"): accurate on analytic shapes,
+#: Chosen by measurement (docs/method.md "Curvature"): accurate on analytic shapes,
 #: one filter run for both curvatures, and it ran on all 190 PSB development
 #: meshes, while "Quadric Fitting" aborts the whole process (double free
 #: inside pymeshlab) on two of them (302, 327).

@@ -1,6 +1,6 @@
 """Batch segmentation of many meshes: resumable, crash-tolerant, local or on Dask.
 
-Rules (the README's "Batch" section states them for users)
+Rules (docs/cli.md, "Batch", states them for users)
 ----------------------------------------------------------
 - Paths are resolved once, up front, to absolute paths: the working
   directory of this process (which a failed pymeshlab load used to change)
