@@ -939,13 +939,15 @@ COMMANDS = {"segment": cmd_segment, "info": cmd_info, "run": cmd_run, "render": 
 
 
 def _configure_logging(verbose, quiet):
+    """Add a stderr handler for -v; returns (handler, the logger's level before) or None."""
     if quiet or not verbose:
         return None
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("meshlab-spectral: %(message)s"))
     log.addHandler(handler)
+    before = log.level
     log.setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
-    return handler
+    return handler, before
 
 
 _WATCHDOG = r"""
@@ -1107,8 +1109,9 @@ def _main(argv):
         for num, handler_before in previous.items():
             if not _CONSOLE:  # a caller's process goes on: its handlers come back
                 signal.signal(num, handler_before)
-        if handler is not None:
-            log.removeHandler(handler)
+        if handler is not None:  # the caller's logging as it was (main may run in-process)
+            log.removeHandler(handler[0])
+            log.setLevel(handler[1])
 
 
 def threading_is_main():

@@ -398,3 +398,15 @@ def test_two_quick_interrupts_end_cleanly(tmp_path, sample_path):
         if proc.returncode == 130:
             assert "interrupted" in err
     assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
+
+
+def test_main_in_process_leaves_the_package_logger_as_it_was(sample_path, tmp_path, capsys):
+    # cli.main(["-v", ...]) left the package logger at INFO for the rest of the caller's run.
+    import logging
+
+    from meshlab_spectral.cli import main
+
+    logger = logging.getLogger("meshlab_spectral")
+    before = (logger.level, list(logger.handlers))
+    assert main(["info", sample_path, "-v"]) == 0
+    assert (logger.level, list(logger.handlers)) == before
