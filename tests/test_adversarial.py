@@ -609,6 +609,25 @@ def check_quads_get_one_label_per_input_face(t, r):
     assert summary["segment_triangles"] == np.bincount(tri).tolist()
 
 
+def case_off_polygons_of_five_and_six_corners(t):
+    # OFF polygons of 5+ corners were refused ("triangulate the file first") although PLY and
+    # OBJ polygons were triangulated: a pentagonal prism (two pentagons, five quads).
+    ang = np.arange(5) * 2 * np.pi / 5
+    ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(5)], axis=1)
+    v = np.vstack([ring, ring + [0, 0, 3]])
+    faces = [[4, 3, 2, 1, 0], [5, 6, 7, 8, 9]] + [[i, (i + 1) % 5, (i + 1) % 5 + 5, i + 5]
+                                                 for i in range(5)]
+    (t / "m.off").write_text(f"OFF\n10 {len(faces)} 0\n"
+                             + "".join(f"{a} {b} {c}\n" for a, b, c in v)
+                             + "".join(f"{len(q)} " + " ".join(map(str, q)) + "\n" for q in faces))
+    return ["segment", "m.off", "o.ply", "-k", "2", "--seg", "o.seg", "-q"], t, None
+
+
+def check_off_polygons_of_five_and_six_corners(t, r):
+    seg = np.loadtxt(t / "o.seg", dtype=int)
+    assert seg.shape == (7,) and len(set(seg)) == 2, seg
+
+
 def case_benchmark_id_with_a_path(t):
     (t / "data" / "off").mkdir(parents=True)
     (t / "data" / "nseg_x.tsv").write_text("id\tcategory\tk\n../../escape/1\tX\t2\n")
@@ -745,6 +764,8 @@ CASES = [
     ("output truncated by hand", case_output_truncated_by_hand, 0, check_output_truncated_by_hand),
     ("quads: one label per input face", case_quads_get_one_label_per_input_face, 0,
      check_quads_get_one_label_per_input_face),
+    ("OFF polygons of 5 corners", case_off_polygons_of_five_and_six_corners, 0,
+     check_off_polygons_of_five_and_six_corners),
     ("benchmark id with a path", case_benchmark_id_with_a_path, 2, check_benchmark_id_with_a_path),
     ("benchmark --ids unknown", case_benchmark_unknown_id, 2, check_benchmark_unknown_id),
     ("benchmark archive member outside", case_benchmark_archive_that_writes_outside, 2,

@@ -178,7 +178,22 @@ def load_mesh_file(path: PathLike) -> LoadedMesh:
                         "cloud cannot be segmented")
     face_of_triangle = None
     if scan is not None:
-        face_of_triangle = _match_faces(scan, m, path)
+        try:
+            face_of_triangle = _match_faces(scan, m, path)
+        except MeshError:
+            if scan.format != "off" or scan.is_triangle_mesh:
+                raise
+            # pymeshlab's OFF reader gives polygons of 5+ corners the corners of another
+            # face; the file itself is fine: triangulate it here (a fan per polygon, as
+            # pymeshlab does with quads) and hand pymeshlab the triangles.
+            tri, face_of_triangle = scan.triangles()
+            ms = pm.MeshSet()
+            ms.add_mesh(pm.Mesh(vertex_matrix=scan.vertices, face_matrix=tri.astype(np.int32)),
+                        os.path.basename(path))
+            m = ms.current_mesh()
+            notes.append("pymeshlab's OFF reader misreads polygons of 5 or more corners: the "
+                         "polygons were triangulated from the file instead (vertex colours and "
+                         "other OFF extras are not kept)")
         if face_of_triangle is not None:
             notes.append(f"{int((scan.face_sizes > 3).sum())} of {scan.n_faces} faces are "
                          f"polygons, triangulated into {m.face_number()} triangles; each input "
