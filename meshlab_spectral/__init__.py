@@ -107,10 +107,40 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def _register_filters():
+    try:
+        importlib.import_module(f"{__name__}.meshlab.native").register()
+    except Exception as exc:  # never break the import of pymeshlab itself
+        import warnings
+
+        warnings.warn(f"meshlab_spectral: the MeshSet method was not registered ({exc})")
+
+
+class _RegisterAfterPymeshlab(importlib.abc.MetaPathFinder):
+    """Binds the package's filter on ``pymeshlab.MeshSet`` once pymeshlab is imported,
+    whichever of the two is imported first (the one place the method is registered)."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != "pymeshlab":
+            return None
+        sys.meta_path.remove(self)  # find pymeshlab's own spec, once
+        spec = importlib.util.find_spec("pymeshlab")
+        if spec is None or spec.loader is None:
+            return spec
+        loader_exec = spec.loader.exec_module
+
+        def exec_module(module):
+            loader_exec(module)
+            _register_filters()
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
 if sys.modules.get("pymeshlab") is not None:
-    # Imported after pymeshlab: bind the package's filter on MeshSet right away
-    # (cheap now); otherwise the first use of pymeshlab by the package does it.
-    importlib.import_module(f"{__name__}.meshlab.io")._pymeshlab()
+    _register_filters()  # imported after pymeshlab: bind it now (cheap: pymeshlab is loaded)
+elif not any(isinstance(f, _RegisterAfterPymeshlab) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterAfterPymeshlab())
 
 
 def __dir__():

@@ -745,7 +745,7 @@ def cmd_segment(args):
 
 
 def cmd_info(args):
-    from .core.mesh_checks import mesh_report
+    from .core.mesh_report import mesh_report
     from .meshlab.io import load_mesh_file
 
     lm = load_mesh_file(args.input)

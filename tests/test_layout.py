@@ -136,3 +136,65 @@ def test_the_command_line_parser_is_built_without_numpy_or_pymeshlab():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def _import_graph():
+    """Module -> modules of the package it imports (module level and inside functions)."""
+    mods = {}
+    for root, _, files in os.walk(PKG):
+        for fn in files:
+            if fn.endswith(".py"):
+                rel = os.path.relpath(os.path.join(root, fn), os.path.dirname(PKG))[:-3]
+                name = rel.replace(os.sep, ".").removesuffix(".__init__")
+                mods[name] = os.path.join(root, fn)
+    graph = {m: set() for m in mods}
+    for mod, path in mods.items():
+        for node in ast.walk(ast.parse(open(path, encoding="utf-8").read())):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = mod.split(".")
+                    if not path.endswith("__init__.py"):
+                        base = base[:-1]
+                    base = base[:len(base) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                names = [target] + [f"{target}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            for t in names:
+                if t in mods and t != mod and not mod.startswith(t + "."):
+                    graph[mod].add(t)
+    return graph
+
+
+def test_no_import_circle_in_the_package():
+    # Circles there were: meshlab/io -> native -> mlx -> filter -> io (the lowest pymeshlab
+    # accessor also registered the MeshSet method) and core/mesh_checks <-> repair.
+    graph = _import_graph()
+    assert "meshlab_spectral.meshlab.io" in graph and len(graph) > 30
+    state = {}
+
+    def visit(m, path):
+        state[m] = "open"
+        for t in sorted(graph[m]):
+            if state.get(t) == "open":
+                raise AssertionError("import circle: " + " -> ".join(path + [m, t]))
+            if t not in state:
+                visit(t, path + [m])
+        state[m] = "done"
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+
+
+def test_the_meshset_method_is_there_whichever_is_imported_first():
+    for order in ("import meshlab_spectral, pymeshlab", "import pymeshlab, meshlab_spectral"):
+        code = (f"{order}\n"
+                "print(hasattr(pymeshlab.MeshSet, "
+                "'compute_segmentation_by_spectral_shape_index_per_face'))\n")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert out.stdout.strip() == "True", (order, out.stderr)

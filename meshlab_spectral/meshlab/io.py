@@ -34,17 +34,12 @@ __all__ = ["LoadedMesh", "load_mesh_file", "load_meshset", "mesh_arrays", "save_
            "keep_cwd"]
 
 
-_REGISTERED = []
-
-
 def _pymeshlab():
-    """pymeshlab, with the package's filters bound on MeshSet (the first time)."""
+    """pymeshlab (imported on first use). Registers nothing: the package's MeshSet method is
+    bound in one place, when ``meshlab_spectral`` and pymeshlab are both imported
+    (``meshlab_spectral/__init__.py``)."""
     import pymeshlab
 
-    if not _REGISTERED:
-        from .native import register
-
-        _REGISTERED.append(register())
     return pymeshlab
 
 
