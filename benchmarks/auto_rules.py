@@ -39,7 +39,7 @@ from split import split_ids  # noqa: E402
 from meshlab_spectral.evaluation.benchmark import read_references, resolve_data  # noqa: E402
 from meshlab_spectral.evaluation.metrics import rand_index_error  # noqa: E402
 from meshlab_spectral.meshlab import fileio  # noqa: E402
-from meshlab_spectral.runs.pool import run_tasks  # noqa: E402
+from meshlab_spectral.isolation.pool import run_tasks  # noqa: E402
 
 RULES = {
     # name: (statistic of a split, thresholds)

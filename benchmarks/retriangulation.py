@@ -45,7 +45,7 @@ from meshlab_spectral.evaluation.benchmark import read_table  # noqa: E402
 from meshlab_spectral.evaluation.metrics import rand_index_error  # noqa: E402
 from meshlab_spectral.meshlab import fileio  # noqa: E402
 from meshlab_spectral.meshlab.meshfile import scan_mesh_file  # noqa: E402
-from meshlab_spectral.runs.pool import run_tasks  # noqa: E402
+from meshlab_spectral.isolation.pool import run_tasks  # noqa: E402
 
 VARIANTS = ("iso", "dec", "half", "local")
 

@@ -65,7 +65,7 @@ MOVED_MODULES = {
     "mlx": "meshlab.mlx",
     "fileio": "meshlab.fileio",
     "batch": "runs.batch",
-    "parallel": "runs.pool",
+    "parallel": "isolation.pool",
     "render": "views.render",
     "benchmark": "evaluation.benchmark",
 }

@@ -11,7 +11,7 @@ import pytest
 from meshlab_spectral.core import synthetic
 from meshlab_spectral.evaluation import benchmark
 from meshlab_spectral.cli import main
-from meshlab_spectral.runs.pool import run_tasks
+from meshlab_spectral.isolation.pool import run_tasks
 
 from conftest import face_centers
 
@@ -114,7 +114,7 @@ def test_pool_runs_a_function_of_the_script_without_touching_the_callers_modules
         "import os, sys\n"
         "with open(os.environ['MARK'], 'a') as fh:\n"
         "    fh.write(f'{os.getpid()}\\n')\n"
-        "from meshlab_spectral.runs.pool import run_tasks\n"
+        "from meshlab_spectral.isolation.pool import run_tasks\n"
         "def double(x):\n"
         "    return 2 * x\n"
         "if __name__ == '__main__':\n"

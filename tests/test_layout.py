@@ -198,3 +198,23 @@ def test_the_meshset_method_is_there_whichever_is_imported_first():
                 "'compute_segmentation_by_spectral_shape_index_per_face'))\n")
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         assert out.stdout.strip() == "True", (order, out.stderr)
+
+
+#: Floors of the package, lowest first: a module imports only its own floor and lower ones.
+FLOORS = {"errors": 0, "_types": 0, "isolation": 0, "core": 1, "meshlab": 2, "runs": 3,
+          "views": 3, "evaluation": 3, "cli": 4, "__main__": 5}
+
+
+def test_imports_run_only_down_the_floors():
+    # meshlab/curvature.py imported runs.pool (a crash-isolating runner one floor higher).
+    graph = _import_graph()
+    up = []
+    for mod, targets in graph.items():
+        parts = mod.split(".")
+        if len(parts) < 2:
+            continue  # the package's own __init__ (lazy public names) sits on top
+        assert parts[1] in FLOORS, f"{mod}: a room without a floor"
+        for t in targets:
+            if FLOORS[t.split(".")[1]] > FLOORS[parts[1]]:
+                up.append(f"{mod} -> {t}")
+    assert up == []

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..meshlab import fileio
-from ..runs.pool import peak_rss_mb, reset_peak_rss, run_tasks
+from ..isolation.pool import peak_rss_mb, reset_peak_rss, run_tasks
 from .metrics import METRICS, MeshEvaluator, npri_from_terms, same_segment_fraction
 
 __all__ = ["resolve_data", "read_table", "benchmark_model", "run_benchmark", "summarize",

@@ -140,7 +140,7 @@ def _without_small_components(faces, min_faces, name):
 
 def _isolated(args, method, name):
     """:func:`_filter_values` in a child process (see :data:`ISOLATED_METHODS`)."""
-    from ..runs.pool import run_tasks
+    from ..isolation.pool import run_tasks
 
     res = run_tasks(_filter_values, [("curvature", args, {})], jobs=1)[0]
     if res.ok:

@@ -487,7 +487,7 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
             if dask_client is not None:
                 _run_dask(dask_client, todo, params, on_done, threads)
             elif todo:
-                from .pool import run_tasks
+                from ..isolation.pool import run_tasks
 
                 tasks = [(rel, (path, outs, params), {"threads": threads})
                          for rel, path, outs, _ in todo]

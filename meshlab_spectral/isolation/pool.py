@@ -68,7 +68,7 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class _Slot:
-    """One worker: ``python -m meshlab_spectral.runs.worker`` on two private pipes."""
+    """One worker: ``python -m meshlab_spectral.isolation.worker`` on two private pipes."""
 
     def __init__(self, memory_limit_mb, env):
         to_child_r, to_child_w = os.pipe()
@@ -76,7 +76,7 @@ class _Slot:
         # The parent's sys.path before anything is imported (python -m would put the
         # working directory first and could import another copy of the package).
         boot = (f"import sys; sys.path[:] = {list(sys.path)!r}; "
-                "from meshlab_spectral.runs.worker import main; "
+                "from meshlab_spectral.isolation.worker import main; "
                 f"main([{str(to_child_r)!r}, {str(from_child_w)!r}])")
         try:
             self.proc = subprocess.Popen(
