@@ -462,3 +462,31 @@ def test_a_box_comes_out_as_its_six_sides_at_any_tessellation(n):
     # The default has no sharp lines and does not find the sides automatically
     # (a box has no concave crease and no hyperbolic region to mark its edges).
     assert ms_.segment(v, f, k1, k2).n_segments < 6
+
+
+def test_threads_limit_blas_inside_the_call_and_come_back(chain, monkeypatch):
+    # A mutation that ignored threads= left the whole suite green.
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import meshlab_spectral.core.segmentation as segmentation
+
+    def blas_threads():
+        return [p["num_threads"] for p in threadpoolctl.threadpool_info()
+                if p["user_api"] == "blas"]
+
+    outside = blas_threads()
+    if not outside or max(outside) < 2:
+        pytest.skip("BLAS runs one thread here already")
+    seen = []
+    real = segmentation._segment
+
+    def spy(*args, **kwargs):
+        seen.append(blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(segmentation, "_segment", spy)
+    v, f, _ = chain
+    k1 = k2 = np.zeros(len(v))
+    segmentation.segment(v, f, k1, k2, n_segments=2, threads=1)
+    segmentation.segment(v, f, k1, k2, n_segments=2, threads=None)
+    assert seen[0] == [1] * len(outside) and seen[1] == outside
+    assert blas_threads() == outside
