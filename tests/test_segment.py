@@ -490,3 +490,17 @@ def test_threads_limit_blas_inside_the_call_and_come_back(chain, monkeypatch):
     segmentation.segment(v, f, k1, k2, n_segments=2, threads=None)
     assert seen[0] == [1] * len(outside) and seen[1] == outside
     assert blas_threads() == outside
+
+
+def test_labels_are_numbered_in_order_of_each_parts_first_face(sample_path):
+    # The README and the .seg files promise it (label 0 is face 0's part, ...); numbering by
+    # an internal value instead passed the suite.
+    import meshlab_spectral as mls
+    from meshlab_spectral.core.recursive import canonical_labels
+
+    assert canonical_labels(np.array([7, 7, 3, 9, 3, 1])).tolist() == [0, 0, 1, 2, 1, 3]
+    seg = mls.segment_meshset(mls.load_meshset(sample_path), 6)
+    for k in (3, 6):
+        labels = seg.labels_at(k)
+        _, first = np.unique(labels, return_index=True)
+        assert np.all(np.diff(first) > 0) and labels[0] == 0
