@@ -22,7 +22,7 @@ import importlib.abc
 import importlib.util
 import sys
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: Public name -> module that defines it (imported on first use).
 _PUBLIC = {
@@ -46,55 +46,7 @@ _PUBLIC = {
     "ScriptError": "errors",
 }
 
-#: Module paths of the flat layout before 0.2 -> where the module lives now.
-#: ``import meshlab_spectral.mlx`` and ``from meshlab_spectral.fileio import ...``
-#: keep working: the old name is an alias of the same module object.
-MOVED_MODULES = {
-    "shape_index": "core.shape_index",
-    "dual_graph": "core.dual_graph",
-    "spectral": "core.spectral",
-    "cheeger": "core.cheeger",
-    "recursive": "core.recursive",
-    "coarsen": "core.coarsen",
-    "refine": "core.refine",
-    "presets": "core.presets",
-    "segmentation": "core.segmentation",
-    "mesh_checks": "core.mesh_checks",
-    "synthetic": "core.synthetic",
-    "meshlab_filter": "meshlab.filter",
-    "mlx": "meshlab.mlx",
-    "fileio": "meshlab.fileio",
-    "batch": "runs.batch",
-    "parallel": "isolation.pool",
-    "render": "views.render",
-    "benchmark": "evaluation.benchmark",
-}
-
 __all__ = sorted(_PUBLIC) + ["__version__"]
-
-
-class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """Resolves an old flat module path to the module at its new place."""
-
-    def find_spec(self, fullname, path=None, target=None):
-        prefix, _, short = fullname.partition(".")
-        if prefix == __name__ and short in MOVED_MODULES:
-            return importlib.util.spec_from_loader(fullname, self)
-        return None
-
-    def create_module(self, spec):
-        module = importlib.import_module(f"{__name__}.{MOVED_MODULES[spec.name.split('.', 1)[1]]}")
-        spec.loader_state = module.__spec__
-        return module
-
-    def exec_module(self, module):
-        # Already executed under its real name; importlib replaced its spec with
-        # the alias's, so put the real one back (reload and pickling use it).
-        module.__spec__ = module.__spec__.loader_state
-
-
-if not any(isinstance(f, _MovedModuleFinder) for f in sys.meta_path):
-    sys.meta_path.append(_MovedModuleFinder())
 
 
 def __getattr__(name):
@@ -102,8 +54,6 @@ def __getattr__(name):
         value = getattr(importlib.import_module(f"{__name__}.{_PUBLIC[name]}"), name)
         globals()[name] = value
         return value
-    if name in MOVED_MODULES:
-        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

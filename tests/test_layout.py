@@ -7,6 +7,8 @@ import pkgutil
 import subprocess
 import sys
 
+import pytest
+
 import meshlab_spectral
 
 PKG = os.path.dirname(meshlab_spectral.__file__)
@@ -54,20 +56,14 @@ def test_no_import_arrow_runs_from_the_core_to_another_room():
                 f"core/{name}.py imports {top}"
 
 
-def test_old_module_paths_are_the_new_modules():
-    from meshlab_spectral.core import synthetic
-    from meshlab_spectral.meshlab import filter as mfilter
-    from meshlab_spectral.meshlab import mlx
+def test_no_aliases_for_a_layout_that_was_never_released():
+    # The flat layout (meshlab_spectral.mlx, .fileio, ...) was never released: one path per module.
+    import importlib
 
-    import meshlab_spectral.meshlab_filter as old_filter
-    import meshlab_spectral.mlx as old_mlx
-    from meshlab_spectral.fileio import write_seg
-    from meshlab_spectral.synthetic import uv_sphere
-
-    assert old_filter is mfilter and old_mlx is mlx and uv_sphere is synthetic.uv_sphere
-    assert write_seg.__module__ == "meshlab_spectral.meshlab.fileio"
-    assert old_mlx.__spec__.name == "meshlab_spectral.meshlab.mlx"
-    assert meshlab_spectral.render.__name__ == "meshlab_spectral.views.render"
+    for old in ("mlx", "fileio", "meshlab_filter", "synthetic", "parallel", "render"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(f"meshlab_spectral.{old}")
+    assert not hasattr(meshlab_spectral, "MOVED_MODULES")
 
 
 def test_import_is_lazy_and_dir_lists_the_public_api():

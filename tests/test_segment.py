@@ -319,7 +319,7 @@ def test_option_values_are_normalised(chain):
 
 
 def test_every_option_has_a_doc_a_check_and_a_value_in_every_preset():
-    from meshlab_spectral import presets
+    from meshlab_spectral.core import presets
 
     for name, params in presets.PRESETS.items():
         assert set(params) == set(presets.OPTION_DOCS) == set(presets._CHECKS), name

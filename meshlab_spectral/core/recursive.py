@@ -425,7 +425,7 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
     ----------
     adjacency : (n, n) sparse similarity matrix, connected, n >= 2.
     n_vectors : int >= 2, eigenvectors in the embedding.
-    solver, seed, initial : see :func:`meshlab_spectral.spectral.spectral_embedding`.
+    solver, seed, initial : see :func:`meshlab_spectral.core.spectral.spectral_embedding`.
     volume : (n,) float array, optional, node volumes (weighted degree by default).
     area : (n,) float array, optional, face areas for the connectivity rule.
     min_side : int, smallest side in nodes.
@@ -433,7 +433,7 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         Sweep along every non-constant embedding column (row-normalised) and
         keep the lowest ratio, instead of column 1 only.
     normalize : bool, Ng-Jordan-Weiss row normalisation.
-    balance : float, see :func:`meshlab_spectral.cheeger.cheeger_sweep`.
+    balance : float, see :func:`meshlab_spectral.core.cheeger.cheeger_sweep`.
     forced_ratio : float
         When the best ratio at ``balance`` exceeds this (the graph has no
         natural part boundary), the cut is chosen again from the same sweep
