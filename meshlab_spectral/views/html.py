@@ -13,8 +13,8 @@ label of each atom; the colours of a level are computed in the page. Meshes abov
 ``max_faces`` (200,000) are shown simplified (vertex clustering on a grid,
 :func:`display_mesh`: every shown face is an input face with its own label);
 the page says so, and the saved levels still have one label per input face.
-Arrays go in as binary (base64): a 1M-face torus is a page of about 9 MB
-(``benchmarks/html_size.py``).
+Arrays go in as binary (base64): ``benchmarks/html_size.py`` measures the page of a
+1M-face torus (``benchmarks/results/html_size``).
 """
 
 from __future__ import annotations
