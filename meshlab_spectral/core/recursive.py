@@ -129,8 +129,8 @@ class Hierarchy(ShortRepr):
     n_chosen : int, the number of segments the run settled on (the requested
         count, or where the stopping rule stopped); splits after it explore
         finer levels.
-    whole_cut : (kind, score) of the best cut of the whole mesh when it was not made
-        (``kind`` "cut", "forced" or "none", score ``inf`` for "none"), else None: why a
+    whole_cut : (kind, score) of the best cut of the whole mesh when the automatic mode did
+        not make it (``kind`` "cut", "small side" or "none"), else None: why a
         result of one part is one part.
     """
 
@@ -574,7 +574,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     else:
         _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore,
               progress)
-    if not front.hierarchy.splits:
+    if n_segments is None and not front.hierarchy.splits:
+        # Automatic mode kept the mesh whole: say why (its candidate is known already).
         c = front.candidate(0)
         front.hierarchy.whole_cut = (c.kind if c.fallback is None else "small side",
                                      float(c.score))

@@ -216,18 +216,20 @@ except Exception as exc:
 _GUI_NAME_PROBE = r"""
 import json, os, re, sys, tempfile
 import pymeshlab
-os.chdir(tempfile.mkdtemp())  # a filter that writes files writes them here
-for name in sys.argv[1:]:
-    ms = pymeshlab.MeshSet()
-    ms.create_sphere(subdiv=2)
-    try:
-        ms.apply_filter(name)
-        ms.save_filter_script("rec.mlx")
-    except Exception:
-        continue
-    found = re.findall(r'<filter name="([^"]+)"', open("rec.mlx", encoding="utf-8").read())
-    if len(found) >= 2:
-        print(json.dumps([name, found[-1]]), flush=True)
+with tempfile.TemporaryDirectory() as work:
+    os.chdir(work)  # a filter that writes files writes them here, and they go with it
+    for name in sys.argv[1:]:
+        ms = pymeshlab.MeshSet()
+        ms.create_sphere(subdiv=2)
+        try:
+            ms.apply_filter(name)
+            ms.save_filter_script("rec.mlx")
+        except Exception:
+            continue
+        found = re.findall(r'<filter name="([^"]+)"', open("rec.mlx", encoding="utf-8").read())
+        if len(found) >= 2:
+            print(json.dumps([name, found[-1]]), flush=True)
+    os.chdir(os.path.dirname(work))
 """
 
 
