@@ -117,14 +117,22 @@ def _positive_or_none(what):
     return parse
 
 
-def _jobs_arg(text):
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
-    return n
+def _int_arg(low, high=None, high_text=None):
+    """An argparse type: an integer in ``low..high`` (``high`` None: no upper bound)."""
+    def parse(text):
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if n < low or (high is not None and n > high):
+            bound = f"between {low} and {high_text or high}" if high is not None else f">= {low}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {n}")
+        return n
+    return parse
+
+
+_jobs_arg = _int_arg(1)
+_seed_arg = _int_arg(0, 2 ** 32 - 1, "2**32 - 1")
 
 
 def _threads_arg(text):
@@ -134,16 +142,6 @@ def _threads_arg(text):
     if n > cores:
         raise argparse.ArgumentTypeError(f"must be at most the number of cores ({cores}), "
                                          f"got {n}")
-    return n
-
-
-def _seed_arg(text):
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}")
-    if not 0 <= n < 2 ** 32:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 2**32 - 1, got {n}")
     return n
 
 
