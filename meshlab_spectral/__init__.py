@@ -83,7 +83,7 @@ class _RegisterAfterPymeshlab(importlib.abc.MetaPathFinder):
             loader_exec(module)
             _register_filters()
 
-        spec.loader.exec_module = exec_module
+        spec.loader.exec_module = exec_module  # type: ignore[method-assign]
         return spec
 
 

@@ -451,7 +451,7 @@ def _version_text():
     return f"meshlab-spectral {__version__} ({', '.join(parts)})"
 
 
-_FORMATS = {}
+_FORMATS: dict = {}
 
 
 def _format_keeps(ext):

@@ -214,3 +214,16 @@ def test_imports_run_only_down_the_floors():
             if FLOORS[t.split(".")[1]] > FLOORS[parts[1]]:
                 up.append(f"{mod} -> {t}")
     assert up == []
+
+
+@pytest.mark.skipif(os.environ.get("MESHLAB_SPECTRAL_INSTALLED") != "1",
+                    reason="only when testing an installed wheel (.ci/run)")
+def test_the_tests_run_on_the_installed_package_not_the_source_tree():
+    import meshlab_spectral
+
+    source = os.path.realpath(os.path.join(os.path.dirname(__file__), "..", "meshlab_spectral"))
+    here = os.path.realpath(os.path.dirname(meshlab_spectral.__file__))
+    assert here != source and "site-packages" in here
+    # Package data came with the wheel.
+    assert os.path.isfile(os.path.join(here, "data", "human.ply"))
+    assert os.path.isfile(os.path.join(here, "py.typed"))

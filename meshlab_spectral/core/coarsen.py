@@ -172,7 +172,7 @@ def coarsen_graph(adjacency, volume, area, target, max_rounds=30, equal_area=Fal
         if m > 0.95 * m_now:  # matching stalled
             break
         a = aggregate_graph(a, g, m)
-        vol = np.bincount(g, weights=vol, minlength=m)
-        ar = np.bincount(g, weights=ar, minlength=m)
+        vol = np.asarray(np.bincount(g, weights=vol, minlength=m), np.float64)
+        ar = np.asarray(np.bincount(g, weights=ar, minlength=m), np.float64)
         groups = g[groups]
     return Coarsening(groups=groups, adjacency=a, volume=vol, area=ar)

@@ -186,8 +186,8 @@ class FaceLinks(ShortRepr):
     """
 
     pairs: np.ndarray
-    lengths: np.ndarray
-    kind: np.ndarray
+    lengths: np.ndarray | None
+    kind: np.ndarray | None
     edges: np.ndarray | None = None
 
 
@@ -418,6 +418,7 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     # A speck is held by its nearest component whatever the geometry between them.
     w = np.where(links.kind == SPECK, 1.0, w)
     if edge_length:
+        assert links.lengths is not None and links.kind is not None
         if length_unit is None:
             edge = links.kind == EDGE
             length_unit = links.lengths[edge].mean() if edge.any() else 1.0
@@ -489,7 +490,7 @@ def _crease_line_length(links, sharp, n_vertices):
     return out
 
 
-def similarity_matrix(adjacency: FaceAdjacency, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
+def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
     """Symmetric sparse similarity matrix A with zero diagonal.
 
     Parameters

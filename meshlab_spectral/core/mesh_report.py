@@ -56,9 +56,10 @@ def mesh_report(vertices, faces, name="input"):
     a = similarity_matrix(adj, np.ones(adj.pairs.shape[0]), f.shape[0])
     n_comp = connected_components(a, directed=False)[0]
     unref = int(v.shape[0] - np.flatnonzero(np.bincount(f.ravel(), minlength=v.shape[0])).size)
-    repairs, problems = (), ()
+    repairs: tuple = ()
+    problems: tuple = ()
     try:
-        repairs = tuple(prepare_mesh(v, f, name).notes)
+        repairs = tuple(prepare_mesh(v, f, name, checksum=False).notes)
     except MeshError as exc:
         problems = (str(exc),)
     return MeshReport(int(v.shape[0]), int(f.shape[0]), int(n_comp), int(adj.n_boundary_edges),

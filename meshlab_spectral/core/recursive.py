@@ -490,13 +490,13 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         seed: int = 0, min_faces: int = 1, max_score: float = np.inf,
                         max_segments: int = 64, multi_sweep: bool = False,
                         normalize: bool = True, warm_start: bool = True,
-                        progress: Progress | None = None, node_faces: list | None = None,
+                        progress: Progress | None = None, node_faces: ArrayLike | None = None,
                         balance: float = 1.0, forced_score: float = np.inf,
                         forced_balance: float | None = None, size: ArrayLike | None = None,
                         min_size: float | None = None, mass: ArrayLike | None = None,
                         lengths: SparseMatrix | None = None, explore: float = 1.0,
                         one_hierarchy: bool = False,
-                        stop_rule: str = "skip") -> tuple[Labels, Hierarchy]:
+                        stop_rule: str = "skip") -> Hierarchy:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters

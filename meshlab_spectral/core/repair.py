@@ -99,11 +99,19 @@ class PreparedMesh(ShortRepr):
         return any(self.defects.values())
 
     def matches(self, vertices, faces):
-        """Whether this working copy was made from these very arrays."""
-        v0, f0 = self.source
-        v, f = np.asarray(vertices), np.asarray(faces)
-        return (v is v0 and f is f0) or (v.shape == v0.shape and f.shape == f0.shape
-                                         and np.array_equal(f, f0) and np.array_equal(v, v0))
+        """Whether this working copy was made from arrays with these very contents.
+
+        Compared by a checksum of the contents taken when the copy was made, so
+        an array edited in place since then no longer matches (the copy would
+        be stale); without a checksum (``prepare_mesh(..., checksum=False)``,
+        for callers that segment at once), only the same array objects match.
+        """
+        if self.source is None:
+            return False
+        v0, f0, sums = self.source
+        if sums is None:
+            return vertices is v0 and faces is f0
+        return _contents_checksum(vertices, faces) == sums
 
     def working_curvatures(self, k1, k2):
         """Per-input-vertex principal curvatures moved to the working vertices.
@@ -133,8 +141,19 @@ class PreparedMesh(ShortRepr):
         return total / np.maximum(count, 1)
 
 
+def _contents_checksum(vertices, faces):
+    """(shape, dtype, CRC-32 of the bytes) of both arrays: about 0.25 s per 10M faces."""
+    import zlib
+
+    out = []
+    for x in (vertices, faces):
+        a = np.ascontiguousarray(x)
+        out.append((a.shape, a.dtype.str, zlib.crc32(a.data)))
+    return tuple(out)
+
+
 def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
-                 weld_tolerance: float = WELD_TOLERANCE) -> PreparedMesh:
+                 weld_tolerance: float = WELD_TOLERANCE, *, checksum: bool = True) -> PreparedMesh:
     """Make the working copy of a triangle mesh (see the module doc).
 
     Parameters
@@ -144,6 +163,10 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     name : str, the mesh's name in messages.
     weld_tolerance : float, boundary welding distance as a fraction of the
         bounding-box diagonal (0 = exact welding only).
+    checksum : bool
+        Record a checksum of the input's contents, so that
+        :meth:`PreparedMesh.matches` (``segment(..., prepared=)``) refuses arrays
+        edited in place since; False for a caller that segments at once.
 
     Returns
     -------
@@ -228,7 +251,8 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
                         n_input_faces=n_in, partner=partner, flipped=flipped,
                         n_nonmanifold_edges=n_nm, adjacency=adj,
                         areas=face_areas(wv * scale, wf), scale=scale, defects=defects,
-                        notes=notes, source=(vertices, faces))
+                        notes=notes, source=(vertices, faces,
+                                             _contents_checksum(vertices, faces) if checksum else None))
 
 
 def _used(indices, n):

@@ -40,5 +40,5 @@ class ShortRepr:
 
     def __repr__(self) -> str:
         fields = ", ".join(f"{f.name}={short_value(getattr(self, f.name))}"
-                           for f in dataclasses.fields(self) if f.repr)
+                           for f in dataclasses.fields(self) if f.repr)  # type: ignore[arg-type]
         return f"{type(self).__name__}({fields})"

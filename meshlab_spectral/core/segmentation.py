@@ -62,7 +62,7 @@ class Segmentation(ShortRepr):
     params: dict
     timings: dict = field(default_factory=dict)
     cpu_timings: dict = field(default_factory=dict)
-    postprocess: object = field(default=None, repr=False)
+    postprocess: _Postprocess | None = field(default=None, repr=False)
     notes: list = field(default_factory=list)
 
     @property
@@ -85,6 +85,15 @@ class Segmentation(ShortRepr):
         Returns
         -------
         (n_faces,) int64 array, one label per input face.
+
+        Examples
+        --------
+        >>> import pymeshlab, meshlab_spectral
+        >>> ms = pymeshlab.MeshSet()
+        >>> ms.create_torus(hsubdiv=48, vsubdiv=24)
+        >>> seg = meshlab_spectral.segment_meshset(ms, 4)
+        >>> [int(seg.labels_at(k).max()) + 1 for k in (1, 2, 3, 4)]
+        [1, 2, 3, 4]
         """
         return self._finish(self.hierarchy.labels(int(n_segments)))
 
@@ -259,10 +268,28 @@ def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
     Returns
     -------
     Segmentation
+
+    Examples
+    --------
+    A torus in two parts (pymeshlab makes the mesh and its curvatures):
+
+    >>> import pymeshlab
+    >>> from meshlab_spectral import principal_curvatures, segment
+    >>> ms = pymeshlab.MeshSet()
+    >>> ms.create_torus(hsubdiv=48, vsubdiv=24)
+    >>> v, f = ms.current_mesh().vertex_matrix(), ms.current_mesh().face_matrix()
+    >>> seg = segment(v, f, *principal_curvatures(v, f), n_segments=2)
+    >>> seg.n_segments, seg.labels.shape
+    (2, (2304,))
+
+    Every coarser count is read off the same hierarchy:
+
+    >>> sorted(set(seg.labels_at(1).tolist()))
+    [0]
     """
     params = resolve_options(preset, options)
     if prepared is None:
-        prepared = prepare_mesh(vertices, faces, name)
+        prepared = prepare_mesh(vertices, faces, name, checksum=False)
     elif not prepared.matches(vertices, faces):
         raise ParameterError(f"mesh {name}: prepared= was made from other arrays")
     k1 = np.asarray(k1, np.float64)

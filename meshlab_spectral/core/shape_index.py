@@ -141,8 +141,7 @@ def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = 
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
-    if areas is None:
-        areas = face_areas(v, f)
+    areas = face_areas(v, f) if areas is None else np.asarray(areas, np.float64)
     centers = v[f].mean(axis=1)
     total = areas.sum()
     centroid = (centers * areas[:, None]).sum(axis=0) / total

@@ -104,8 +104,8 @@ def vertex_areas(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None 
     if areas is None:
         areas = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
                                      axis=1)
-    return np.bincount(f.ravel(), weights=np.repeat(np.asarray(areas) / 3.0, 3),
-                       minlength=v.shape[0])
+    return np.asarray(np.bincount(f.ravel(), weights=np.repeat(np.asarray(areas) / 3.0, 3),
+                                  minlength=v.shape[0]), np.float64)
 
 
 def cotangent_laplacian(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:

@@ -168,7 +168,8 @@ def box(size=(1.0, 1.0, 1.0), n=8):
     a, b, c, d = (idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(),
                   idx[:-1, 1:].ravel())
     grid_faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    verts, faces = [], []
+    verts: list = []
+    faces: list = []
     for axis in range(3):
         u, w = [x for x in range(3) if x != axis]
         for side in (0.0, 1.0):

@@ -241,7 +241,7 @@ def summarize(rows, label):
             s = get(r)
             if s is not None:
                 models[r["id"]] = s
-        cats = {}
+        cats: dict = {}
         for r in rows:
             if r["id"] in models:
                 cats.setdefault(r["category"], []).append(models[r["id"]])

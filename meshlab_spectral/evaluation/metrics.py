@@ -80,7 +80,7 @@ def _relabel(labels):
     return np.unique(np.asarray(labels).ravel(), return_inverse=True)[1].ravel()
 
 
-def contingency(a: ArrayLike, b: ArrayLike, weights: ArrayLike | None = None) -> NDArray:
+def contingency(a: ArrayLike, b: ArrayLike, weights: ArrayLike | None = None) -> sp.csr_matrix:
     """Contingency table of two labelings.
 
     Parameters
@@ -217,9 +217,10 @@ def cut_distance_field(graph: SparseMatrix, cut: ArrayLike) -> Floats:
     -------
     (n_vertices,) float array (inf where unreachable; all inf if ``cut`` is empty).
     """
-    if len(cut) == 0:
+    cut = np.asarray(cut)
+    if cut.size == 0:
         return np.full(graph.shape[0], np.inf)
-    return dijkstra(graph, directed=False, indices=np.asarray(cut), min_only=True)
+    return dijkstra(graph, directed=False, indices=cut, min_only=True)
 
 
 #: The benchmark's distance for a vertex that cannot reach the other cuts (FLT_MAX).
@@ -246,7 +247,9 @@ def cut_discrepancy(cut_a: ArrayLike, field_a: ArrayLike, cut_b: ArrayLike, fiel
     -------
     float, NaN when either segmentation has no cut or no distance is finite.
     """
-    if len(cut_a) == 0 or len(cut_b) == 0:
+    cut_a, cut_b = np.asarray(cut_a), np.asarray(cut_b)
+    field_a, field_b = np.asarray(field_a), np.asarray(field_b)
+    if cut_a.size == 0 or cut_b.size == 0:
         return float("nan")
     d = np.concatenate([field_b[cut_a], field_a[cut_b]])
     if not np.isfinite(d).any():
@@ -268,8 +271,8 @@ def npri(a: ArrayLike, references: list, p0: float) -> float:
     -------
     float in [-1, 1] (1 = agrees with every reference).
     """
-    pri = 1.0 - np.mean([rand_index_error(a, r) for r in references])
-    pbar = np.mean([same_segment_fraction(r) for r in references])
+    pri = 1.0 - float(np.mean([rand_index_error(a, r) for r in references]))
+    pbar = float(np.mean([same_segment_fraction(r) for r in references]))
     return npri_from_terms(pri, pbar, p0)
 
 

@@ -149,6 +149,8 @@ class _ScriptFunction:
         module = sys.modules.get(module_name)
         if module is None or getattr(module, "__file__", None) != self.path:
             spec = importlib.util.spec_from_file_location(module_name, self.path)
+            if spec is None or spec.loader is None:
+                raise ImportError(f"cannot import {self.path}")
             module = importlib.util.module_from_spec(spec)
             sys.modules[module_name] = module
             spec.loader.exec_module(module)

@@ -45,6 +45,7 @@ def serve(conn_in, conn_out):
             return
         key, func, args, kwargs = msg
         t = time.perf_counter()
+        reply: tuple
         try:
             reply = (key, True, func(*args, **kwargs), None, time.perf_counter() - t)
         except MemoryError:

@@ -32,7 +32,7 @@ def remove_stale_temporaries(path):
     """
     folder = os.path.dirname(os.path.abspath(path))
     head = f".{os.path.basename(path)}.tmp-"
-    removed = []
+    removed: list = []
     try:
         names = os.listdir(folder)
     except OSError:

@@ -103,6 +103,17 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     Returns
     -------
     Segmentation, with ``timings["curvature"]`` added.
+
+    Examples
+    --------
+    >>> import pymeshlab, meshlab_spectral
+    >>> ms = pymeshlab.MeshSet()
+    >>> ms.create_torus(hsubdiv=48, vsubdiv=24)
+    >>> seg = meshlab_spectral.segment_meshset(ms, 3)
+    >>> seg.n_segments, seg.labels.shape
+    (3, (2304,))
+    >>> ms.current_mesh().has_face_scalar()  # the MeshSet is left as it was
+    False
     """
     import time
 
@@ -111,7 +122,7 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     # The working copy before any filter: pymeshlab's curvature filter aborts the
     # process (double free) on zero-area faces and refuses non-manifold edges.
     t, c = time.perf_counter(), time.process_time()
-    prep = prepare_mesh(v, f, name)
+    prep = prepare_mesh(v, f, name, checksum=False)  # segmented at once, from these arrays
     if not repair and prep.has_defects:
         raise MeshError(f"mesh {name}: " + "; ".join(prep.notes)
                         + " (repair=False / --strict refuses such meshes)")
@@ -260,6 +271,23 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
     Returns
     -------
     ApplyResult
+
+    Examples
+    --------
+    The segment id becomes the face quality and a custom attribute, so later
+    MeshLab filters can select by it:
+
+    >>> import numpy as np, pymeshlab, meshlab_spectral
+    >>> ms = pymeshlab.MeshSet()
+    >>> ms.create_torus(hsubdiv=48, vsubdiv=24)
+    >>> result = meshlab_spectral.apply(ms, n_segments=3)
+    >>> result.attributes["label"]
+    'segment'
+    >>> np.unique(ms.current_mesh().face_scalar_array()).tolist()
+    [0.0, 1.0, 2.0]
+    >>> np.array_equal(ms.current_mesh().face_custom_scalar_attribute_array("segment"),
+    ...                result.segmentation.labels)
+    True
     """
     pm = _pymeshlab()
     if not isinstance(ms, pm.MeshSet):

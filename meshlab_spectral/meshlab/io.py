@@ -66,7 +66,7 @@ class LoadedMesh(ShortRepr):
     notes : list of str, what was found and done while loading.
     """
 
-    meshset: object
+    meshset: pymeshlab.MeshSet
     path: str
     scan: MeshFileScan | None
     face_of_triangle: np.ndarray | None
@@ -156,7 +156,7 @@ def load_mesh_file(path: PathLike) -> LoadedMesh:
                             "cloud cannot be segmented")
     pm = _pymeshlab()
     ms = pm.MeshSet()
-    notes = []
+    notes: list = []
     if scan is not None and scan.format == "stl":
         v, f = _weld(scan.vertices, scan.face_indices.reshape(-1, 3))
         ms.add_mesh(pm.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)),

@@ -255,7 +255,7 @@ def _scan_ply(path):
         if fh.readline().strip() != b"ply":
             return _failed("ply", "not a PLY file (the first line must be ply)")
         fmt = None
-        elements = []  # (name, count, [(prop, dtype) or (prop, (count_dtype, item_dtype))])
+        elements: list = []  # (name, count, [(prop, dtype) or (prop, (count_dtype, item_dtype))])
         while True:
             line = fh.readline()
             if not line:
@@ -364,14 +364,14 @@ def _ply_ascii(body, elements):
                              f"ignored)")
         if name not in ("vertex", "face", "tristrips"):
             continue
-        cols = {}
+        cols: dict = {}
         if all(not isinstance(t, tuple) for _, t in props):
             arr = np.array([r[:len(props)] for r in rows], np.float64).reshape(count, len(props))
             for j, (p, _) in enumerate(props):
                 cols[p] = arr[:, j]
         else:
-            values = {p: [] for p, _ in props}
-            sizes = {p: [] for p, t in props if isinstance(t, tuple)}
+            values: dict = {p: [] for p, _ in props}
+            sizes: dict = {p: [] for p, t in props if isinstance(t, tuple)}
             for r in rows:
                 pos = 0
                 for p, t in props:
@@ -442,7 +442,7 @@ def _ply_binary_lists(buf, pos, count, props, order, name):
     if pos + dt.itemsize * count <= len(buf):
         arr = np.frombuffer(buf, dt, count, pos)
         if all(np.all(arr[p + "#n"] == arr[p].shape[1]) for p, t in props if isinstance(t, tuple)):
-            cols = {}
+            cols: dict = {}
             for p, t in props:
                 if isinstance(t, tuple):
                     vals = arr[p].astype(np.int64)
@@ -451,8 +451,8 @@ def _ply_binary_lists(buf, pos, count, props, order, name):
                     cols[p] = arr[p].astype(np.float64)
             return cols, pos + dt.itemsize * count
     # Variable lengths (polygons): record by record.
-    values = {p: [] for p, _ in props}
-    sizes = {p: [] for p, t in props if isinstance(t, tuple)}
+    values: dict = {p: [] for p, _ in props}
+    sizes: dict = {p: [] for p, t in props if isinstance(t, tuple)}
     for _ in range(count):
         for p, t in props:
             if isinstance(t, tuple):
@@ -479,7 +479,9 @@ def _ply_binary_lists(buf, pos, count, props, order, name):
 
 
 def _scan_obj(path):
-    verts, sizes, idx = [], [], []
+    verts: list = []
+    sizes: list = []
+    idx: list = []
     with open(path, "r", encoding="utf-8", errors="replace") as fh:
         for line in fh:
             if line.startswith("v "):

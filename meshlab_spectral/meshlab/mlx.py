@@ -60,7 +60,7 @@ __all__ = ["Step", "FilterScript", "load_script", "parse_script", "run_script", 
 SEGMENT_FILTER = "Spectral Shape Index Segmentation"
 
 #: Package filters: parameter name -> (type, default).
-PACKAGE_FILTERS = {
+PACKAGE_FILTERS: dict[str, dict] = {
     SEGMENT_FILTER: {
         "Segments": ("RichInt", 0),
         "Preset": ("RichString", None),
@@ -128,7 +128,7 @@ def _python_name(gui_name):
     return name + "_" if keyword.iskeyword(name) else name
 
 
-_NATIVE = {}
+_NATIVE: dict = {}
 
 
 def _native_tables():
@@ -383,7 +383,7 @@ def parse_script(text: str, path: PathLike = "<script>") -> list[Step]:
     """
     steps = []
     stack = []
-    root = {}
+    root: dict = {}
     parser = xml.parsers.expat.ParserCreate()
 
     def start(tag, attrs):
@@ -521,7 +521,7 @@ def pattern_could_write(pattern: str, stem: str, path: str) -> bool:
     filled = re.escape(pattern.replace("{stem}", _safe_stem(stem))).replace(
         re.escape("{i}"), "([0-9]+)")
     match = re.fullmatch(filled, path)
-    return bool(match) and all(str(int(g)) == g for g in match.groups()) \
+    return match is not None and all(str(int(g)) == g for g in match.groups()) \
         and len(set(match.groups())) == 1
 
 
@@ -605,7 +605,7 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
         text = fh.read()
     base_dir = os.path.abspath(base_dir or os.path.dirname(os.path.abspath(path)))
     steps = parse_script(text, path)
-    errors = []
+    errors: list = []
     rules = WriteRules(base_dir, overwrite)
     for step in steps:
         if step.name in PACKAGE_FILTERS:
@@ -838,7 +838,7 @@ def run_script(script: FilterScript, ms: pymeshlab.MeshSet, base_dir: PathLike |
         raise ScriptError(f"{script.path}: the MeshSet is empty; load a mesh before running a "
                           "script (pymeshlab's apply_filter_script would crash)")
     rules = WriteRules(base_dir, overwrite)
-    outputs = []
+    outputs: list = []
     last = None
     for i, step in enumerate(script.steps):
         where = f"{script.path} line {step.line}: filter {step.name!r}"
@@ -918,7 +918,8 @@ class _folder_handle:
         return anchor if same else self.folder
 
     def __exit__(self, *exc):
-        os.close(self.fd)
+        if self.fd is not None:
+            os.close(self.fd)
         return False
 
 

@@ -148,7 +148,7 @@ def apply_filter(ms, filter_name, **kwargs):
 
 
 #: Scripts loaded with load_filter_script, per MeshSet (pymeshlab keeps its own the same way).
-_SCRIPTS = weakref.WeakKeyDictionary()
+_SCRIPTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def load_filter_script(ms, path, base_dir=None, overwrite=False):

@@ -117,7 +117,7 @@ def plan_outputs(rels, out_dir, fmt):
     -------
     dict rel -> list of absolute output paths.
     """
-    stems = {}
+    stems: dict = {}
     for rel in rels:
         stems.setdefault(os.path.splitext(rel)[0].lower(), []).append(rel)
     plan = {}
@@ -203,7 +203,7 @@ def normalize_params(params):
     from ..core.presets import DEFAULT_PRESET
     from ..meshlab.curvature import DEFAULT_CURVATURE_METHOD, resolve_curvature_method
 
-    p = {"n_segments": None, "preset": DEFAULT_PRESET,
+    p: dict = {"n_segments": None, "preset": DEFAULT_PRESET,
          "curvature_method": DEFAULT_CURVATURE_METHOD, "repair": True, "seed": 0, "options": {}}
     unknown = set(params) - set(p)
     if unknown:
@@ -353,7 +353,8 @@ class BatchLock:
         return self
 
     def __exit__(self, *exc):
-        self.fh.close()
+        if self.fh is not None:
+            self.fh.close()
         return False
 
 
@@ -522,7 +523,7 @@ def _run_dask(client, todo, params, on_done, threads=1):
     """Submit every mesh to a Dask cluster; lost workers' tasks are rerun by Dask."""
     from distributed import as_completed
 
-    futures = {}
+    futures: dict = {}
     for rel, path, outs, key in todo:
         # key= makes resubmission idempotent; pure=False would duplicate work.
         fut = client.submit(segment_file, path, outs, params, threads,

@@ -38,7 +38,7 @@ def available(backend="openGL3_egl"):
     return True
 
 
-_STATE = {}
+_STATE: dict = {}
 
 
 def _init(backend):
@@ -111,7 +111,7 @@ def _write_png(image, path, title):
     top = 40 if title else 0
     fig = Figure(figsize=(w / 100, (h + top) / 100), dpi=100)
     FigureCanvasAgg(fig)
-    ax = fig.add_axes([0, 0, 1, h / (h + top)])
+    ax = fig.add_axes((0, 0, 1, h / (h + top)))
     ax.imshow(image)
     ax.set_axis_off()
     if title:
