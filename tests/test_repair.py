@@ -93,3 +93,32 @@ def test_a_gap_wider_than_the_tolerance_stays_open():
         v3, f3, _ = _hemispheres(v, f, offset)
         prep = prepare_mesh(v3, f3, weld_tolerance=0.0)
         assert (face_adjacency(prep.faces).boundary_edges.size == 0) == closed, offset
+
+
+def test_a_prepared_mesh_is_used_only_for_the_arrays_it_was_made_from():
+    import pytest
+
+    from meshlab_spectral.core.segmentation import segment
+    from meshlab_spectral.errors import ParameterError
+
+    v, f = synthetic.uv_sphere(1.0, 12, 16)
+    k = np.ones(v.shape[0])
+    prep = prepare_mesh(v, f)
+    assert prep.matches(v, f) and prep.matches(v.copy(), f.copy())  # same contents
+    seg = segment(v, f, k, k, 2, prepared=prep)
+    assert seg.labels.shape == (f.shape[0],)
+    other = v * 2.0
+    assert not prep.matches(other, f)
+    with pytest.raises(ParameterError, match="prepared= was made from other arrays"):
+        segment(other, f, k, k, 2, prepared=prep)
+    # Edited in place after preparing: the working copy is stale and must be refused.
+    v[0] += 0.5
+    assert not prep.matches(v, f)
+    with pytest.raises(ParameterError, match="prepared= was made from other arrays"):
+        segment(v, f, k, k, 2, prepared=prep)
+    g = f.copy()
+    g[0] = g[0, ::-1]
+    assert not prep.matches(prepare_mesh(v, f).source[0], g)
+    # Without a checksum only the very same array objects match.
+    quick = prepare_mesh(v, f, checksum=False)
+    assert quick.matches(v, f) and not quick.matches(v.copy(), f)
