@@ -130,7 +130,9 @@ def test_cut_discrepancy_counts_cuts_the_other_segmentation_cannot_reach():
     a = np.where(first, (z > 0).astype(int), 2)
     b = np.where(first, (z > 0).astype(int), 2 + (z > 0))
     cd = ev.MeshEvaluator(v, f).compare(a, b)["CD"]
-    assert cd > 1e30
+    # FLT_MAX per unreachable vertex, as the benchmark's code: huge but finite (an
+    # average with inf would be inf and poison every mean over models).
+    assert np.isfinite(cd) and cd > 1e30
 
 
 def test_npri_sign_and_range():
@@ -162,3 +164,18 @@ def test_consistency_error_area_variant_by_hand():
     gce, lce = ev.consistency_error(a, b, w)
     assert gce == pytest.approx(1.0 / 4)
     assert lce == pytest.approx((0 + min(0.25, 0.4) + 0 + 0) / 4)
+
+
+def test_the_evaluator_reports_area_and_face_count_consistency_errors_by_their_names():
+    # Four separate right triangles of areas 1, 3, 1, 1; the labelings of the hand
+    # computation above. Area variant: GCE 1/4, LCE (0 + 0.25 + 0 + 0) / 4.
+    # Face counts: E(a, b) = 1/2, 1/2, 0, 0 and E(b, a) = 0, 2/3, 1/3, 1/3:
+    # GCE min(1, 4/3) / 4, LCE (0 + 1/2 + 0 + 0) / 4.
+    legs = np.sqrt([2.0, 6.0, 2.0, 2.0])
+    v = np.concatenate([[[0, 0, 10 * i], [s, 0, 10 * i], [0, s, 10 * i]] for i, s in enumerate(legs)])
+    f = np.arange(12).reshape(4, 3)
+    e = ev.MeshEvaluator(v, f)
+    assert np.allclose(e.areas, [1, 3, 1, 1])
+    m = e.compare(np.array([0, 0, 1, 1]), np.array([0, 1, 1, 1]))
+    assert m["GCE"] == pytest.approx(0.25) and m["LCE"] == pytest.approx(0.0625)
+    assert m["GCE_faces"] == pytest.approx(0.25) and m["LCE_faces"] == pytest.approx(0.125)

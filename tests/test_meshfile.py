@@ -122,11 +122,11 @@ def test_stl_keeps_every_facet_in_file_order(tmp_path):
 def test_a_failed_load_leaves_the_working_directory_alone(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "sub").mkdir()
-    bad = tmp_path / "sub" / "garbage.ply"
-    bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
-                    b"property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
-                    b"end_header\n0 0 0\n")
-    with pytest.raises(MeshError):
+    # A format the numpy scanner leaves to pymeshlab, whose failed COLLADA load moves
+    # the working directory to the file's folder (measured: pymeshlab-facts).
+    bad = tmp_path / "sub" / "garbage.dae"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(MeshError, match="pymeshlab cannot read it"):
         load_mesh_file(str(bad))
     assert os.getcwd() == str(tmp_path)
 

@@ -93,3 +93,28 @@ def test_segment_layers_go_into_the_checked_folder_when_it_is_swapped_for_a_link
     assert [os.path.basename(p) for p in out[1]] == ["p0.ply", "p1.ply", "p2.ply"]
     assert list(elsewhere.iterdir()) == []
     assert sorted(p.name for p in (tmp_path / "moved").iterdir()) == ["p0.ply", "p1.ply", "p2.ply"]
+
+
+def test_pymeshlab_is_asked_about_an_unknown_filter_name_once_per_process(tmp_path, monkeypatch):
+    import subprocess
+
+    from meshlab_spectral.errors import ScriptError
+    from meshlab_spectral.meshlab import mlx
+
+    calls = []
+
+    def fake_run(cmd, **kwargs):
+        calls.append(cmd[-1])
+        return subprocess.CompletedProcess(cmd, 17, b"", b"")  # 17: pymeshlab has no such filter
+
+    mlx._pymeshlab_knows.cache_clear()
+    monkeypatch.setattr(subprocess, "run", fake_run)
+    script = tmp_path / "s.mlx"
+    script.write_text('<!DOCTYPE FilterScript>\n<FilterScript>\n'
+                      ' <filter name="Quux The Unheard Of Filter"/>\n'
+                      ' <filter name="Quux The Unheard Of Filter"/>\n</FilterScript>\n')
+    for _ in range(2):
+        with pytest.raises(ScriptError, match="line 3.*Quux The Unheard Of Filter"):
+            mlx.load_script(str(script))
+    assert calls == ["Quux The Unheard Of Filter"]
+    mlx._pymeshlab_knows.cache_clear()

@@ -2,6 +2,7 @@
 flips and seams the tests make themselves (no pymeshlab)."""
 
 import numpy as np
+import pytest
 
 from meshlab_spectral.core import synthetic
 from meshlab_spectral.core.dual_graph import face_adjacency, face_normals
@@ -122,3 +123,20 @@ def test_a_prepared_mesh_is_used_only_for_the_arrays_it_was_made_from():
     # Without a checksum only the very same array objects match.
     quick = prepare_mesh(v, f, checksum=False)
     assert quick.matches(v, f) and not quick.matches(v.copy(), f)
+
+
+@pytest.mark.parametrize("root_flipped", [False, True])
+def test_an_open_surface_keeps_the_orientation_most_of_its_area_had(root_flipped):
+    # An open cap (no inside or outside): 70 % of its faces, by count and about by
+    # area, reversed at random. The working copy takes the majority's orientation,
+    # i.e. it reverses the other 30 %, whichever face the orientation walk starts from.
+    v, f = _sphere()
+    cap = f[v[f].mean(axis=1)[:, 2] > 0.2]
+    rng = np.random.default_rng(5)
+    flip = rng.random(len(cap)) < 0.7
+    flip[0] = root_flipped
+    bad = np.where(flip[:, None], cap[:, ::-1], cap)
+    prep = prepare_mesh(v, bad)
+    assert prep.n_faces == len(cap)
+    np.testing.assert_array_equal(prep.flipped, ~flip[prep.input_face])
+    assert not _outward(prep.vertices, prep.faces).any()   # the majority faced inward

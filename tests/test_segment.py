@@ -504,3 +504,41 @@ def test_labels_are_numbered_in_order_of_each_parts_first_face(sample_path):
         labels = seg.labels_at(k)
         _, first = np.unique(labels, return_index=True)
         assert np.all(np.diff(first) > 0) and labels[0] == 0
+
+
+def test_degenerate_and_duplicate_faces_take_the_label_of_the_part_they_lie_on(chain):
+    v, f, necks = chain
+    k1, k2 = principal_curvatures(v, f)
+    base = ms_.segment(v, f, k1, k2, n_segments=3).labels
+    z = face_centers(v, f)[:, 2]
+    # Faces in the part farthest from face 0's: a copy of one, and a degenerate face
+    # (a repeated corner) on the corners of another.
+    far = np.flatnonzero(base != base[0])
+    far = far[np.argsort(-np.abs(z[far] - z[0]))][:2]
+    extra = np.array([f[far[0]], [f[far[1], 0], f[far[1], 1], f[far[1], 1]]])
+    g = np.vstack([f, extra])
+    seg = ms_.segment(v, g, k1, k2, n_segments=3)
+    assert any("1 duplicate faces" in n for n in seg.notes)
+    assert any("have zero area" in n for n in seg.notes)
+    assert np.array_equal(seg.labels[:f.shape[0]], base)   # the working mesh is the same
+    assert seg.labels[f.shape[0]] == base[far[0]] != base[0]
+    assert seg.labels[f.shape[0] + 1] == base[far[1]] != base[0]
+
+
+def test_an_inside_out_mesh_gets_the_shape_index_of_the_outward_one(chain):
+    # Every face reversed: pymeshlab's curvature on it has the opposite sign (a ball
+    # reads as a cup); the working copy is turned outward and the sign turned with it.
+    v, f, _ = chain
+    inv = f[:, ::-1].copy()
+    k1, k2 = principal_curvatures(v, f)
+    k1i, k2i = principal_curvatures(v, inv)
+    assert np.mean(k1i + k2i) < 0 < np.mean(k1 + k2)
+    out = ms_.segment(v, f, k1, k2, n_segments=3)
+    turned = ms_.segment(v, inv, k1i, k2i, n_segments=3)
+    si, si_inv = out.shape_index, turned.shape_index
+    both = np.isfinite(si) & np.isfinite(si_inv)
+    assert both.mean() > 0.9
+    # pymeshlab's curvature of the reversed faces is the negation up to its own rounding
+    # (0.003 here); without the sign turn the shape index is inverted (1 - SI: about 0.99).
+    assert np.abs(si[both] - si_inv[both]).max() < 0.02
+    assert np.mean(turned.labels == out.labels) > 0.95
