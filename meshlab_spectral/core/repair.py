@@ -28,6 +28,7 @@ with nothing to segment (no faces, or no face with area) is an error.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -186,9 +187,9 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
 
     # 1. Weld exact duplicates, then near-coincident boundary vertices.
     rep = _weld_exact(v, used)
-    n_exact = used.size - np.unique(rep[used]).size
-    rep = _weld_boundary(v, f, rep, weld_tolerance)
-    n_welded = used.size - np.unique(rep[used]).size
+    n_exact = used.size - _used(rep[used], v.shape[0]).size
+    rep, welded_adj = _weld_boundary(v, f, rep, weld_tolerance)
+    n_welded = used.size - _used(rep[used], v.shape[0]).size
     if n_welded:
         extra = n_welded - n_exact
         notes.append(f"{n_welded} vertices welded to coincident ones ({n_exact} exact duplicates"
@@ -230,9 +231,17 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     wv = v[wv_ids]
     vertex_map = np.where(rep >= 0, new_id[np.maximum(rep, 0)], -1)
 
-    # 3. Consistent orientation, outward on closed components.
-    adj = face_adjacency(wf)
-    wf, flipped, orient_notes = _orient(wv * scale, wf, adj)
+    # 3. Consistent orientation, outward on closed components. The welding step's
+    # adjacency is still right when no face left: only the vertex ids changed, and
+    # new_id keeps their order (so every sorted array stays sorted).
+    if welded_adj is not None and kept.size == n_in:
+        adj = dataclasses.replace(welded_adj, edges=new_id[welded_adj.edges],
+                                  nonmanifold_edges=new_id[welded_adj.nonmanifold_edges],
+                                  boundary_edges=new_id[welded_adj.boundary_edges])
+    else:
+        adj = face_adjacency(wf)
+    working_areas = areas[kept]
+    wf, flipped, orient_notes = _orient(wv * scale, wf, adj, working_areas)
     notes += orient_notes
     n_nm = int(adj.nonmanifold_edges.shape[0])
     if n_nm:
@@ -250,7 +259,8 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     return PreparedMesh(vertices=wv, faces=wf, input_face=kept, vertex_map=vertex_map,
                         n_input_faces=n_in, partner=partner, flipped=flipped,
                         n_nonmanifold_edges=n_nm, adjacency=adj,
-                        areas=face_areas(wv * scale, wf), scale=scale, defects=defects,
+                        areas=_areas_after_flips(working_areas, wv * scale, wf, flipped),
+                        scale=scale, defects=defects,
                         notes=notes, source=(vertices, faces,
                                              _contents_checksum(vertices, faces) if checksum else None))
 
@@ -274,19 +284,27 @@ def _weld_exact(v, used):
 
 
 def _weld_boundary(v, f, rep, tolerance):
-    """Also merge boundary vertices (after exact welding) within ``tolerance`` x diagonal."""
+    """Also merge boundary vertices (after exact welding) within ``tolerance`` x diagonal.
+
+    Returns
+    -------
+    rep : (n_vertices,) int64 array, the representative of each input vertex.
+    adjacency : FaceAdjacency of ``rep[f]`` when this step welded nothing (it is
+        then the working mesh's, up to vertex ids), else None.
+    """
     if tolerance <= 0:
-        return rep
+        return rep, None
     wf = rep[f]
-    boundary = _used(face_adjacency(wf).boundary_edges, v.shape[0])
+    adj = face_adjacency(wf)
+    boundary = _used(adj.boundary_edges, v.shape[0])
     if boundary.size < 2:
-        return rep
+        return rep, adj
     from scipy.spatial import cKDTree
 
     diag = float(np.linalg.norm(np.ptp(v[_used(wf, v.shape[0])], axis=0)))
     pairs = cKDTree(v[boundary]).query_pairs(tolerance * diag, output_type="ndarray")
     if pairs.size == 0:
-        return rep
+        return rep, adj
     n = boundary.size
     g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, comp = connected_components(g, directed=False)
@@ -294,7 +312,7 @@ def _weld_boundary(v, f, rep, tolerance):
     first[comp[::-1]] = boundary[::-1]  # the smallest vertex id of each group
     lookup = np.arange(v.shape[0])
     lookup[boundary] = first[comp]
-    return np.where(rep >= 0, lookup[np.maximum(rep, 0)], -1)
+    return np.where(rep >= 0, lookup[np.maximum(rep, 0)], -1), None
 
 
 def _edge_direction(faces, pairs, edges):
@@ -307,8 +325,19 @@ def _edge_direction(faces, pairs, edges):
     return forward(pairs[:, 0]), forward(pairs[:, 1])
 
 
-def _orient(v, f, adj):
-    """Flip faces to a consistent orientation per component (module doc, step 3)."""
+def _areas_after_flips(areas, v, f, flipped):
+    """Face areas of the oriented faces: ``areas`` (of the faces before orienting), recomputed
+    where a face was reversed (the same area, up to the rounding of the other corner order),
+    so the result is bit for bit what ``face_areas(v, f)`` gives."""
+    if flipped.any():
+        areas = areas.copy()
+        areas[flipped] = face_areas(v, f[flipped])
+    return areas
+
+
+def _orient(v, f, adj, areas0):
+    """Flip faces to a consistent orientation per component (module doc, step 3);
+    ``areas0`` are the areas of ``f``."""
     n = f.shape[0]
     p = adj.pairs
     d0, d1 = _edge_direction(f, p, adj.edges)
@@ -326,7 +355,6 @@ def _orient(v, f, adj):
         if bad.any():
             notes.append(f"{int(bad.sum())} edges cannot be oriented consistently (a "
                          "Moebius-like component): orientation stays partly inconsistent there")
-    areas0 = face_areas(v, f)
     f = np.where(flip[:, None], f[:, ::-1], f)
     # Whole components: closed ones outward, open ones as most of their input area was.
     is_open = np.bincount(comp[adj.boundary_faces], minlength=n_comp) > 0
