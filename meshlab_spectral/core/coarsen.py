@@ -63,6 +63,24 @@ def row_argmax(a):
     return best
 
 
+def _row_argmax_of_entries(row, col, val, n):
+    """:func:`row_argmax` of the matrix with entries ``(row, col, val)`` given in row
+    order (a subset of a csr matrix's entries, in its order), without building it."""
+    best = np.full(n, -1, np.int64)
+    if row.size == 0:
+        return best
+    start = np.ones(row.size, bool)
+    start[1:] = row[1:] != row[:-1]
+    starts = np.flatnonzero(start)
+    rowmax = np.maximum.reduceat(val, starts)
+    hits = np.flatnonzero(val == np.repeat(rowmax, np.diff(np.append(starts, row.size))))
+    first = np.ones(hits.size, bool)
+    first[1:] = row[hits[1:]] != row[hits[:-1]]
+    hits = hits[first]  # the first largest entry of each row, as row_argmax takes it
+    best[row[hits]] = col[hits]
+    return best
+
+
 def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     """One round of heavy-edge matching (pairs, plus leftovers joining a neighbour).
 
@@ -107,8 +125,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
         keep = free[coo.row] & free[coo.col] & allowed
         if not keep.any():
             break
-        b = sp.csr_matrix((norm[keep], (coo.row[keep], coo.col[keep])), shape=(n, n))
-        best = row_argmax(b)
+        best = _row_argmax_of_entries(coo.row[keep], coo.col[keep], norm[keep], n)
         mutual = free & (best >= 0)
         mutual &= best[np.maximum(best, 0)] == idx
         partner[mutual] = best[mutual]
@@ -117,8 +134,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     if lonely.any():
         ok = allowed if max_area is None else \
             np.asarray(area)[coo.row] + 2 * np.asarray(area)[coo.col] <= max_area
-        b = sp.csr_matrix((norm[ok], (coo.row[ok], coo.col[ok])), shape=(n, n))
-        best = row_argmax(b)
+        best = _row_argmax_of_entries(coo.row[ok], coo.col[ok], norm[ok], n)
         join = lonely & (best >= 0) & (partner[np.maximum(best, 0)] >= 0)
         rep[join] = rep[best[join]]
     _, groups = np.unique(rep, return_inverse=True)

@@ -167,10 +167,10 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     n1, n2 = normals[p], normals[q]
     cos = np.clip((n1 * n2).sum(axis=1), -1.0, 1.0)
     angle = np.arccos(cos)
-    # Convex when the other face's centroid lies behind this face's plane.
-    c1 = v[f[p]].mean(axis=1)
-    c2 = v[f[q]].mean(axis=1)
-    side = ((c2 - c1) * n1).sum(axis=1)
+    # Convex when the other face's centroid lies behind this face's plane (centroids
+    # once per face, not once per pair: the same values, a third of the work).
+    centers = v[f].mean(axis=1)
+    side = ((centers[q] - centers[p]) * n1).sum(axis=1)
     return np.where(side > 0, -angle, angle)
 
 
