@@ -100,6 +100,7 @@ def test_pymeshlab_is_asked_about_an_unknown_filter_name_once_per_process(tmp_pa
 
     from meshlab_spectral.errors import ScriptError
     from meshlab_spectral.meshlab import mlx
+    from meshlab_spectral.meshlab.mlx.names import _pymeshlab_knows
 
     calls = []
 
@@ -107,7 +108,7 @@ def test_pymeshlab_is_asked_about_an_unknown_filter_name_once_per_process(tmp_pa
         calls.append(cmd[-1])
         return subprocess.CompletedProcess(cmd, 17, b"", b"")  # 17: pymeshlab has no such filter
 
-    mlx._pymeshlab_knows.cache_clear()
+    _pymeshlab_knows.cache_clear()
     monkeypatch.setattr(subprocess, "run", fake_run)
     script = tmp_path / "s.mlx"
     script.write_text('<!DOCTYPE FilterScript>\n<FilterScript>\n'
@@ -117,4 +118,4 @@ def test_pymeshlab_is_asked_about_an_unknown_filter_name_once_per_process(tmp_pa
         with pytest.raises(ScriptError, match="line 3.*Quux The Unheard Of Filter"):
             mlx.load_script(str(script))
     assert calls == ["Quux The Unheard Of Filter"]
-    mlx._pymeshlab_knows.cache_clear()
+    _pymeshlab_knows.cache_clear()
