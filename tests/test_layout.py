@@ -227,3 +227,4 @@ def test_the_tests_run_on_the_installed_package_not_the_source_tree():
     # Package data came with the wheel.
     assert os.path.isfile(os.path.join(here, "data", "human.ply"))
     assert os.path.isfile(os.path.join(here, "py.typed"))
+
