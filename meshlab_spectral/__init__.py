@@ -28,7 +28,7 @@ __version__ = "0.2.0"
 _PUBLIC = {
     "segment": "core.segmentation",
     "Segmentation": "core.segmentation",
-    "Hierarchy": "core.recursive",
+    "Hierarchy": "core.hierarchy",
     "PRESETS": "core.presets",
     "DEFAULT_PRESET": "core.presets",
     "segment_meshset": "meshlab.filter",

@@ -129,7 +129,7 @@ def test_merge_fragments_resolves_a_chain_longer_than_any_pass_cap():
 
 
 def test_largest_piece_rule_leaves_both_sides_connected():
-    from meshlab_spectral.core.recursive import _largest_piece_rule
+    from meshlab_spectral.core.bisection import _largest_piece_rule
     rng = np.random.default_rng(5)
     v, f = synthetic.uv_sphere(1.0, 12, 16)
     a = dg.similarity_matrix(dg.face_adjacency(f), np.ones(dg.face_adjacency(f).pairs.shape[0]), len(f))

@@ -185,7 +185,7 @@ def test_requested_count_is_reached_through_the_fallback_cut():
     faces = np.array([10, 1, 1, 1, 1, 10, 1, 1, 1, 1])
     h = recursive_bisection(sp.csr_matrix(w), 3, min_faces=6, node_faces=faces,
                             split_order="cheeger")
-    from meshlab_spectral.core.recursive import best_cut
+    from meshlab_spectral.core.bisection import best_cut
 
     assert sorted(h.splits[0].sizes) == [14, 14]
     second = h.splits[1]
@@ -350,7 +350,7 @@ def test_the_hierarchy_is_cut_at_a_score(star_path):
 
 
 def test_splits_at_score_keeps_a_split_only_below_its_kept_parent():
-    from meshlab_spectral.core.recursive import Hierarchy, HierarchyNode, Split
+    from meshlab_spectral.core.hierarchy import Hierarchy, HierarchyNode, Split
 
     # root(0) -> 1, 2 (score 1.0); 1 -> 3, 4 (score 0.5); 2 -> 5, 6 (score 2.0); 5 -> 7, 8 (0.1)
     nodes = [HierarchyNode(i, -1, np.arange(1), 1.0, 0) for i in range(9)]
@@ -496,7 +496,7 @@ def test_labels_are_numbered_in_order_of_each_parts_first_face(sample_path):
     # The README and the .seg files promise it (label 0 is face 0's part, ...); numbering by
     # an internal value instead passed the suite.
     import meshlab_spectral as mls
-    from meshlab_spectral.core.recursive import canonical_labels
+    from meshlab_spectral.core.hierarchy import canonical_labels
 
     assert canonical_labels(np.array([7, 7, 3, 9, 3, 1])).tolist() == [0, 0, 1, 2, 1, 3]
     seg = mls.segment_meshset(mls.load_meshset(sample_path), 6)

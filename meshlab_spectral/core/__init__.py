@@ -4,7 +4,8 @@ Stages in the order data flows: :mod:`.shape_index` (principal curvatures ->
 shape index, curvedness, flatness), :mod:`.dual_graph` (face adjacency and
 similarity weights), :mod:`.spectral` (the generalised eigenproblem
 ``L u = lambda D u``), :mod:`.cheeger` (the normalized Cheeger sweep),
-:mod:`.recursive` (recursive 2-way cuts and their hierarchy), helped by
+:mod:`.bisection` (the best 2-way cut of a part), :mod:`.hierarchy` (the tree of
+cuts as data), :mod:`.recursive` (recursive 2-way cuts), helped by
 :mod:`.coarsen` and :mod:`.refine`; :mod:`.segmentation` chains them
 (:func:`segment`), :mod:`.presets` names the parameter sets,
 :mod:`.mesh_checks` validates arrays and :mod:`.synthetic` makes analytic test

@@ -38,265 +38,23 @@ whole), and a wrong small cut costs little in every benchmark metric.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, node_volume
+from .cheeger import cut_weight, node_volume
 from ..errors import ParameterError
-from .spectral import fiedler_vector, normalize_rows, spectral_embedding
-from .reprs import ShortRepr
 
 if TYPE_CHECKING:
-    from .._types import ArrayLike, Labels, Progress, SparseMatrix
-
-__all__ = ["HierarchyNode", "Split", "Hierarchy", "Candidate", "CutRule", "Frontier",
-           "recursive_bisection", "best_cut"]
+    from .._types import ArrayLike, Progress, SparseMatrix
 
 
-@dataclass(eq=False, repr=False)
-class HierarchyNode(ShortRepr):
-    """A set of faces in the binary hierarchy.
+from .bisection import Candidate, CutRule, NO_CUT
+from .hierarchy import Hierarchy, HierarchyNode, Split
 
-    Attributes
-    ----------
-    id : int
-    parent : int, -1 for the root.
-    faces : (n,) int64 array of face indices, sorted.
-    area : float, total area of the faces.
-    depth : int
-    children : tuple of two node ids, or None for a leaf.
-    """
-
-    id: int
-    parent: int
-    faces: np.ndarray
-    area: float
-    depth: int
-    children: tuple | None = None
-
-
-@dataclass(frozen=True)
-class Split:
-    """One performed split, in the order the recursion made it.
-
-    Attributes
-    ----------
-    node, children : the split node and its two children (ids).
-    ratio : float, normalized Cheeger ratio of the cut (0 for components).
-    score : float, the stopping statistic ``ratio * sqrt(n_node_faces)``.
-    cut : float, weight of the cut edges.
-    sizes : (int, int), faces on each side.
-    areas : (float, float), area of each side.
-    kind : "cut", "forced" (made at ``forced_balance``, see
-        :func:`recursive_bisection`) or "component".
-    length : float, geometric length of the cut in the weights' length unit
-        (average radii with ``volume="area"``, else mean edge lengths; NaN
-        when the recursion was given no lengths).
-    crease : float, ``cut / length``: the mean similarity factor along the cut,
-        about 1 through smooth surface, near 0 along concave creases (NaN
-        without lengths, 0 for components).
-    """
-
-    node: int
-    children: tuple
-    ratio: float
-    score: float
-    cut: float
-    sizes: tuple
-    areas: tuple
-    kind: str
-    length: float = float("nan")
-    crease: float = float("nan")
-
-
-@dataclass(eq=False, repr=False)
-class Hierarchy(ShortRepr):
-    """The binary split hierarchy of a segmentation.
-
-    Attributes
-    ----------
-    n_faces : int, faces of the mesh.
-    nodes : list of HierarchyNode, the root is ``nodes[0]``.
-    splits : list of Split, in the order performed (a parent before its children).
-    face_map : (n_faces,) int array or None
-        When the recursion ran on a coarsened graph, node ``faces`` index its
-        aggregates and ``face_map`` gives each face's aggregate.
-    n_chosen : int, the number of segments the run settled on (the requested
-        count, or where the stopping rule stopped); splits after it explore
-        finer levels.
-    whole_cut : (kind, score) of the best cut of the whole mesh when the automatic mode did
-        not make it (``kind`` "cut", "small side" or "none"), else None: why a
-        result of one part is one part.
-    """
-
-    n_faces: int
-    nodes: list = field(default_factory=list)
-    splits: list = field(default_factory=list)
-    face_map: np.ndarray | None = None
-    solve_seconds: list = field(default_factory=lambda: [0.0, 0.0])
-    n_chosen: int | None = None
-    whole_cut: tuple | None = None
-
-    @property
-    def max_segments(self) -> int:
-        """Number of segments after every recorded split."""
-        return len(self.splits) + 1
-
-    def labels(self, n_segments: int | None = None) -> Labels:
-        """Node labels after the first ``n_segments - 1`` splits.
-
-        Parameters
-        ----------
-        n_segments : int, optional; the chosen level when omitted.
-
-        Returns
-        -------
-        (n_nodes,) int64 array, labels 0..n_segments-1 numbered by each
-        segment's smallest node index (nodes: faces of the graph the
-        recursion ran on; :meth:`Segmentation.labels_at` maps to input faces).
-        """
-        if n_segments is None:
-            n_segments = self.n_chosen or self.max_segments
-        if not 1 <= n_segments <= self.max_segments:
-            raise ParameterError(
-                f"n_segments={n_segments} not in the hierarchy (1..{self.max_segments})")
-        return self._labels_of(range(n_segments - 1))
-
-    def splits_at_score(self, max_score: float) -> list[int]:
-        """Indices of the splits a threshold on the stopping score keeps.
-
-        A split is kept when its score is at most ``max_score`` (components
-        always) and its parent's split was kept: the automatic rule applied
-        to the recorded hierarchy.
-        """
-        kept, alive = [], {0}
-        for i, s in enumerate(self.splits):
-            if s.node in alive and (s.kind == "component" or s.score <= max_score):
-                kept.append(i)
-                alive.update(s.children)
-        return kept
-
-    def labels_at_score(self, max_score: float) -> Labels:
-        """Node labels with the splits kept by :meth:`splits_at_score`."""
-        return self._labels_of(self.splits_at_score(max_score))
-
-    def leaf_ids(self, n_segments: int | None = None) -> Labels:
-        """The hierarchy node (leaf at that level) holding each graph node, shape (n,)."""
-        if n_segments is None:
-            n_segments = self.n_chosen or self.max_segments
-        return self._leaves_of(range(int(n_segments) - 1))
-
-    def _leaves_of(self, split_indices):
-        leaves = {0}
-        for i in split_indices:
-            s = self.splits[i]
-            leaves.remove(s.node)
-            leaves.update(s.children)
-        ids = np.empty(self.nodes[0].faces.size, np.int64)
-        for node in leaves:
-            ids[self.nodes[node].faces] = node
-        return ids if self.face_map is None else ids[self.face_map]
-
-    def _labels_of(self, split_indices):
-        return canonical_labels(self._leaves_of(split_indices))
-
-
-def canonical_labels(labels: ArrayLike) -> Labels:
-    """Renumber labels 0..k-1 in order of each label's first face."""
-    labels = np.asarray(labels)
-    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
-    rank = np.empty(first.size, np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(first.size)
-    return rank[inverse.ravel()]
-
-
-@dataclass(repr=False)
-class Candidate(ShortRepr):
-    """The cut a leaf would get if it were split next.
-
-    Attributes
-    ----------
-    mask : (n_leaf_nodes,) bool array (one side), or None when the leaf cannot be split.
-    ratio : float, generalised Cheeger ratio of the cut (0 for a component split).
-    score : float, the stopping statistic ``ratio * sqrt(leaf size)``.
-    cut : float, weight of the cut edges.
-    kind : "cut", "forced", "component" or "none".
-    y : (n_leaf_nodes,) float array, the sweep weight (warm start of the children).
-    fallback : a cut rejected for its too small side, used only when nothing
-        else can be split and a count must be reached.
-    length, crease : see :class:`Split`.
-    """
-
-    mask: np.ndarray | None
-    ratio: float
-    score: float
-    cut: float
-    kind: str
-    y: np.ndarray | None = None
-    fallback: np.ndarray | None = None
-    length: float = float("nan")
-    crease: float = float("nan")
-
-
-NO_CUT = Candidate(None, np.inf, np.inf, 0.0, "none")
-
-
-@dataclass
-class CutRule:
-    """How one leaf is cut: the spectral sweep and the limits on its sides.
-
-    Attributes are the parameters of :func:`best_cut` plus ``min_size`` (the
-    smallest side, in the unit of the node sizes: faces, or area fractions)
-    and ``forced_score``/``forced_balance`` (only with a target count; see
-    :func:`recursive_bisection`).
-    """
-
-    n_vectors: int = 2
-    solver: str = "auto"
-    seed: int = 0
-    multi_sweep: bool = False
-    normalize: bool = True
-    balance: float = 1.0
-    min_size: float = 1
-    forced_score: float = np.inf
-    forced_balance: float | None = None
-
-    def candidate(self, sub, area, volume, size, mass, initial, timer):
-        """The candidate cut of one connected leaf.
-
-        Parameters
-        ----------
-        sub : (n, n) csr_matrix, the leaf's subgraph (connected).
-        area, size : (n,) arrays of the leaf's nodes (size: faces or area fraction).
-        volume, mass : (n,) arrays or None (weighted degree).
-        initial : warm-start vector or None.
-        timer : list [wall, cpu] the eigensolve time is added to.
-        """
-        leaf_size = float(size.sum())
-        if leaf_size < 2 * self.min_size:
-            return NO_CUT
-        min_side = max(1, int(np.ceil(self.min_size * area.size / leaf_size)))
-        t_wall, t_cpu = time.perf_counter(), time.process_time()
-        mask, ratio, cut, y, forced = best_cut(
-            sub, n_vectors=self.n_vectors, solver=self.solver, seed=self.seed, volume=volume,
-            area=area, min_side=min_side, multi_sweep=self.multi_sweep, initial=initial,
-            normalize=self.normalize, balance=self.balance,
-            forced_ratio=self.forced_score / np.sqrt(leaf_size),
-            forced_balance=self.forced_balance, mass=mass)
-        timer[0] += time.perf_counter() - t_wall
-        timer[1] += time.process_time() - t_cpu
-        small = min(size[mask].sum(), size[~mask].sum())
-        fallback = None
-        if small < self.min_size:
-            fallback, mask = mask, None
-        return Candidate(mask, ratio, ratio * np.sqrt(leaf_size), cut,
-                         "forced" if forced else "cut", y, fallback)
-
+__all__ = ["Frontier", "recursive_bisection"]
 
 class Frontier:
     """The leaves of a growing hierarchy, each with its (cached) candidate cut."""
@@ -382,107 +140,6 @@ class Frontier:
         self.leaves.remove(leaf)
         self.leaves.update(sides)
         self._subgraphs.pop(leaf, None)
-
-
-def _largest_piece_rule(adj, mask, area):
-    """Move every piece of a side but its largest to the other side.
-
-    On a connected graph this ends with both sides connected: a moved piece
-    touches the other side (the graph is connected), so it joins one of that
-    side's pieces and the total number of pieces drops at every change. On a
-    disconnected graph (not given by the recursion) it stops when a change
-    no longer lowers that number.
-    """
-    mask = mask.copy()
-    best = np.inf
-    while True:
-        pieces = []
-        for side in (True, False):
-            idx = np.flatnonzero(mask == side)
-            if idx.size == 0:
-                return mask
-            n_comp, comp = connected_components(adj[idx][:, idx], directed=False)
-            pieces.append((idx, n_comp, comp))
-        total = pieces[0][1] + pieces[1][1]
-        if total == 2 or total >= best:
-            return mask
-        best = total
-        for side, (idx, n_comp, comp) in zip((True, False), pieces):
-            if n_comp <= 1:
-                continue
-            piece_area = np.bincount(comp, weights=area[idx], minlength=n_comp)
-            mask[idx[comp != int(np.argmax(piece_area))]] = not side
-            # The other side changed: recount before moving its pieces.
-            break
-
-
-def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
-             min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
-             forced_ratio=np.inf, forced_balance=None, mass=None):
-    """Best 2-way normalized Cheeger cut of a connected graph.
-
-    Parameters
-    ----------
-    adjacency : (n, n) sparse similarity matrix, connected, n >= 2.
-    n_vectors : int >= 2, eigenvectors in the embedding.
-    solver, seed, initial : see :func:`meshlab_spectral.core.spectral.spectral_embedding`.
-    volume : (n,) float array, optional, node volumes (weighted degree by default).
-    area : (n,) float array, optional, face areas for the connectivity rule.
-    min_side : int, smallest side in nodes.
-    multi_sweep : bool
-        Sweep along every non-constant embedding column (row-normalised) and
-        keep the lowest ratio, instead of column 1 only.
-    normalize : bool, Ng-Jordan-Weiss row normalisation.
-    balance : float, see :func:`meshlab_spectral.core.cheeger.cheeger_sweep`.
-    forced_ratio : float
-        When the best ratio at ``balance`` exceeds this (the graph has no
-        natural part boundary), the cut is chosen again from the same sweep
-        orderings with the exponent ``forced_balance``.
-    forced_balance : float, optional, the exponent of such forced cuts.
-    mass : (n,) float array, optional, the embedding's mass matrix (weighted
-        degree by default; see :func:`~meshlab_spectral.core.spectral.spectral_embedding`).
-
-    Returns
-    -------
-    mask : (n,) bool array, one side of the cut.
-    ratio : float, the ratio at ``balance`` (also for a forced cut).
-    cut : float
-    y : (n,) float array, the sweep weight that gave the cut.
-    forced : bool, whether the cut was re-chosen at ``forced_balance``.
-    """
-    n = adjacency.shape[0]
-    if area is None:
-        area = np.ones(n)
-    if multi_sweep and n_vectors > 2:
-        vals, vecs = spectral_embedding(adjacency, n_vectors, solver=solver, seed=seed,
-                                        initial=initial, mass=mass)
-        emb = normalize_rows(vecs) if normalize else vecs
-        columns = [emb[:, j] for j in range(1, emb.shape[1])]
-    else:
-        y, _, _ = fiedler_vector(adjacency, n_vectors, solver=solver, seed=seed,
-                                 initial=initial, normalize=normalize, mass=mass)
-        columns = [y]
-
-    def sweep_columns(p):
-        best = None
-        for y in columns:
-            sweep = cheeger_sweep(adjacency, y, volume=volume, min_side=min_side, balance=p)
-            if best is None or sweep.ratio < best[0].ratio:
-                best = (sweep, y)
-        return best
-
-    sweep, y = sweep_columns(balance)
-    forced = forced_balance is not None and sweep.ratio > forced_ratio
-    if forced:
-        sweep, y = sweep_columns(forced_balance)
-    mask = _largest_piece_rule(adjacency, sweep.mask, area)
-    if mask.all() or not mask.any():
-        mask = sweep.mask
-    if mask is sweep.mask and not forced:
-        return mask, sweep.ratio, sweep.cut, y, forced
-    return (mask, cheeger_ratio(adjacency, mask, volume, balance), cut_weight(adjacency, mask),
-            y, forced)
-
 
 def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, *,
                         area: ArrayLike | None = None, volume: ArrayLike | None = None,
@@ -587,7 +244,6 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
             f"(parts smaller than {smallest} are not split)")
     return front.hierarchy
 
-
 def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore, progress):
     """Split until ``n_segments`` leaves or the stopping rule; in automatic mode then
     record finer levels (cuts up to ``explore`` x the threshold)."""
@@ -609,7 +265,6 @@ def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, ex
             if leaf is None:
                 break
             front.split(leaf)
-
 
 def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress):
     """Split in count mode (natural cuts first, then forced ones) until ``n_segments``
@@ -639,7 +294,6 @@ def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments,
         hier.n_chosen = len(front.leaves)
     else:
         hier.n_chosen = chosen if chosen is not None else min(len(front.leaves), max_segments)
-
 
 def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", forced_last=False):
     """The leaf to split next, or None to stop.

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .coarsen import row_argmax
-from .recursive import canonical_labels
+from .hierarchy import canonical_labels
 
 __all__ = ["label_affinity", "refine_boundaries", "merge_fragments"]
 

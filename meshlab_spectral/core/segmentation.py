@@ -21,7 +21,8 @@ from . import surface_scale as ss
 from .coarsen import aggregate_graph, coarsen_graph
 from ..errors import MeshError, ParameterError
 from .presets import DEFAULT_PRESET, resolve_options
-from .recursive import Hierarchy, canonical_labels, recursive_bisection
+from .hierarchy import Hierarchy, canonical_labels
+from .recursive import recursive_bisection
 from .refine import merge_fragments, refine_boundaries
 from .repair import PreparedMesh, prepare_mesh
 from .reprs import ShortRepr

@@ -1,0 +1,199 @@
+"""Stage 5b: the best 2-way cut of one connected part.
+
+The spectral embedding swept column by column (:mod:`.cheeger`), the sides
+made connected (every piece of a side but its largest moves to the other),
+and forced cuts when a count asks for more parts than there are natural
+boundaries.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+
+from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight
+from .spectral import fiedler_vector, normalize_rows, spectral_embedding
+from .reprs import ShortRepr
+
+__all__ = ["Candidate", "CutRule", "best_cut"]
+
+@dataclass(repr=False)
+class Candidate(ShortRepr):
+    """The cut a leaf would get if it were split next.
+
+    Attributes
+    ----------
+    mask : (n_leaf_nodes,) bool array (one side), or None when the leaf cannot be split.
+    ratio : float, generalised Cheeger ratio of the cut (0 for a component split).
+    score : float, the stopping statistic ``ratio * sqrt(leaf size)``.
+    cut : float, weight of the cut edges.
+    kind : "cut", "forced", "component" or "none".
+    y : (n_leaf_nodes,) float array, the sweep weight (warm start of the children).
+    fallback : a cut rejected for its too small side, used only when nothing
+        else can be split and a count must be reached.
+    length, crease : see :class:`Split`.
+    """
+
+    mask: np.ndarray | None
+    ratio: float
+    score: float
+    cut: float
+    kind: str
+    y: np.ndarray | None = None
+    fallback: np.ndarray | None = None
+    length: float = float("nan")
+    crease: float = float("nan")
+
+NO_CUT = Candidate(None, np.inf, np.inf, 0.0, "none")
+
+@dataclass
+class CutRule:
+    """How one leaf is cut: the spectral sweep and the limits on its sides.
+
+    Attributes are the parameters of :func:`best_cut` plus ``min_size`` (the
+    smallest side, in the unit of the node sizes: faces, or area fractions)
+    and ``forced_score``/``forced_balance`` (only with a target count; see
+    :func:`recursive_bisection`).
+    """
+
+    n_vectors: int = 2
+    solver: str = "auto"
+    seed: int = 0
+    multi_sweep: bool = False
+    normalize: bool = True
+    balance: float = 1.0
+    min_size: float = 1
+    forced_score: float = np.inf
+    forced_balance: float | None = None
+
+    def candidate(self, sub, area, volume, size, mass, initial, timer):
+        """The candidate cut of one connected leaf.
+
+        Parameters
+        ----------
+        sub : (n, n) csr_matrix, the leaf's subgraph (connected).
+        area, size : (n,) arrays of the leaf's nodes (size: faces or area fraction).
+        volume, mass : (n,) arrays or None (weighted degree).
+        initial : warm-start vector or None.
+        timer : list [wall, cpu] the eigensolve time is added to.
+        """
+        leaf_size = float(size.sum())
+        if leaf_size < 2 * self.min_size:
+            return NO_CUT
+        min_side = max(1, int(np.ceil(self.min_size * area.size / leaf_size)))
+        t_wall, t_cpu = time.perf_counter(), time.process_time()
+        mask, ratio, cut, y, forced = best_cut(
+            sub, n_vectors=self.n_vectors, solver=self.solver, seed=self.seed, volume=volume,
+            area=area, min_side=min_side, multi_sweep=self.multi_sweep, initial=initial,
+            normalize=self.normalize, balance=self.balance,
+            forced_ratio=self.forced_score / np.sqrt(leaf_size),
+            forced_balance=self.forced_balance, mass=mass)
+        timer[0] += time.perf_counter() - t_wall
+        timer[1] += time.process_time() - t_cpu
+        small = min(size[mask].sum(), size[~mask].sum())
+        fallback = None
+        if small < self.min_size:
+            fallback, mask = mask, None
+        return Candidate(mask, ratio, ratio * np.sqrt(leaf_size), cut,
+                         "forced" if forced else "cut", y, fallback)
+
+def _largest_piece_rule(adj, mask, area):
+    """Move every piece of a side but its largest to the other side.
+
+    On a connected graph this ends with both sides connected: a moved piece
+    touches the other side (the graph is connected), so it joins one of that
+    side's pieces and the total number of pieces drops at every change. On a
+    disconnected graph (not given by the recursion) it stops when a change
+    no longer lowers that number.
+    """
+    mask = mask.copy()
+    best = np.inf
+    while True:
+        pieces = []
+        for side in (True, False):
+            idx = np.flatnonzero(mask == side)
+            if idx.size == 0:
+                return mask
+            n_comp, comp = connected_components(adj[idx][:, idx], directed=False)
+            pieces.append((idx, n_comp, comp))
+        total = pieces[0][1] + pieces[1][1]
+        if total == 2 or total >= best:
+            return mask
+        best = total
+        for side, (idx, n_comp, comp) in zip((True, False), pieces):
+            if n_comp <= 1:
+                continue
+            piece_area = np.bincount(comp, weights=area[idx], minlength=n_comp)
+            mask[idx[comp != int(np.argmax(piece_area))]] = not side
+            # The other side changed: recount before moving its pieces.
+            break
+
+def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
+             min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
+             forced_ratio=np.inf, forced_balance=None, mass=None):
+    """Best 2-way normalized Cheeger cut of a connected graph.
+
+    Parameters
+    ----------
+    adjacency : (n, n) sparse similarity matrix, connected, n >= 2.
+    n_vectors : int >= 2, eigenvectors in the embedding.
+    solver, seed, initial : see :func:`meshlab_spectral.core.spectral.spectral_embedding`.
+    volume : (n,) float array, optional, node volumes (weighted degree by default).
+    area : (n,) float array, optional, face areas for the connectivity rule.
+    min_side : int, smallest side in nodes.
+    multi_sweep : bool
+        Sweep along every non-constant embedding column (row-normalised) and
+        keep the lowest ratio, instead of column 1 only.
+    normalize : bool, Ng-Jordan-Weiss row normalisation.
+    balance : float, see :func:`meshlab_spectral.core.cheeger.cheeger_sweep`.
+    forced_ratio : float
+        When the best ratio at ``balance`` exceeds this (the graph has no
+        natural part boundary), the cut is chosen again from the same sweep
+        orderings with the exponent ``forced_balance``.
+    forced_balance : float, optional, the exponent of such forced cuts.
+    mass : (n,) float array, optional, the embedding's mass matrix (weighted
+        degree by default; see :func:`~meshlab_spectral.core.spectral.spectral_embedding`).
+
+    Returns
+    -------
+    mask : (n,) bool array, one side of the cut.
+    ratio : float, the ratio at ``balance`` (also for a forced cut).
+    cut : float
+    y : (n,) float array, the sweep weight that gave the cut.
+    forced : bool, whether the cut was re-chosen at ``forced_balance``.
+    """
+    n = adjacency.shape[0]
+    if area is None:
+        area = np.ones(n)
+    if multi_sweep and n_vectors > 2:
+        vals, vecs = spectral_embedding(adjacency, n_vectors, solver=solver, seed=seed,
+                                        initial=initial, mass=mass)
+        emb = normalize_rows(vecs) if normalize else vecs
+        columns = [emb[:, j] for j in range(1, emb.shape[1])]
+    else:
+        y, _, _ = fiedler_vector(adjacency, n_vectors, solver=solver, seed=seed,
+                                 initial=initial, normalize=normalize, mass=mass)
+        columns = [y]
+
+    def sweep_columns(p):
+        best = None
+        for y in columns:
+            sweep = cheeger_sweep(adjacency, y, volume=volume, min_side=min_side, balance=p)
+            if best is None or sweep.ratio < best[0].ratio:
+                best = (sweep, y)
+        return best
+
+    sweep, y = sweep_columns(balance)
+    forced = forced_balance is not None and sweep.ratio > forced_ratio
+    if forced:
+        sweep, y = sweep_columns(forced_balance)
+    mask = _largest_piece_rule(adjacency, sweep.mask, area)
+    if mask.all() or not mask.any():
+        mask = sweep.mask
+    if mask is sweep.mask and not forced:
+        return mask, sweep.ratio, sweep.cut, y, forced
+    return (mask, cheeger_ratio(adjacency, mask, volume, balance), cut_weight(adjacency, mask),
+            y, forced)
