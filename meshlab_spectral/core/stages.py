@@ -1,0 +1,348 @@
+"""Stages of :func:`~.segmentation.segment`, each a function of arrays (numpy/scipy only).
+
+In the order data flows: :func:`check_request` (the count, curvatures and face
+groups checked against the working copy), :func:`face_signals` (shape index,
+curvedness and flatness per face, from the input's curvatures or the surface's
+at a fixed scale), :func:`similarity_graph` (the dual graph's weights and volumes),
+:func:`cut_hierarchy` (coarsening, then the recursive cuts), :class:`Postprocess`
+(the boundary clean-up of every level read off).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import dual_graph as dg
+from . import shape_index as shp
+from . import surface_scale as ss
+from .coarsen import aggregate_graph, coarsen_graph
+from ..errors import ParameterError
+from .hierarchy import canonical_labels
+from .recursive import recursive_bisection
+from .refine import merge_fragments, refine_boundaries
+from .reprs import ShortRepr
+
+__all__ = ["check_request", "FaceSignals", "face_signals", "similarity_graph", "SimilarityGraph",
+           "cut_hierarchy", "Postprocess", "smooth_face_values", "Stopwatch"]
+
+
+def smooth_face_values(values, adjacency, areas, rounds):
+    """Area-weighted averaging of per-face values over the dual graph.
+
+    Each round replaces a face's value by the area-weighted mean over the face
+    and its edge neighbours (a ``rounds``-ring neighbourhood in all).
+
+    Parameters
+    ----------
+    values : (n_faces, ...) float array
+    adjacency : FaceAdjacency
+    areas : (n_faces,) float array
+    rounds : int >= 0
+
+    Returns
+    -------
+    (n_faces, ...) float64 array.
+    """
+    x = np.asarray(values, np.float64)
+    if rounds <= 0:
+        return x.copy()
+    n = x.shape[0]
+    p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
+    w = sp.csr_matrix((np.ones(2 * p.size), (np.concatenate([p, q]), np.concatenate([q, p]))),
+                      shape=(n, n)) + sp.identity(n, format="csr")
+    w = w @ sp.diags(areas)
+    w = sp.diags(1.0 / np.asarray(w.sum(axis=1)).ravel()) @ w
+    for _ in range(int(rounds)):
+        x = w @ x
+    return x
+
+
+def _edge_bend(field_, vertices, links):
+    """Fixed-scale bend (radians, signed) of every EDGE link across its shared edge;
+    NaN for links without an edge (their own dihedral angle is used)."""
+    out = np.full(links.pairs.shape[0], np.nan)
+    edge = links.kind == dg.EDGE
+    out[edge] = field_.bend(vertices, links.edges[edge])
+    return out
+
+
+class Stopwatch:
+    """Wall and CPU seconds per named stage."""
+
+    def __init__(self):
+        self.wall, self.cpu = {}, {}
+        self._t = time.perf_counter()
+        self._c = time.process_time()
+
+    def lap(self, name):
+        t, c = time.perf_counter(), time.process_time()
+        self.wall[name] = self.wall.get(name, 0.0) + t - self._t
+        self.cpu[name] = self.cpu.get(name, 0.0) + c - self._c
+        self._t, self._c = t, c
+
+
+def check_request(prep, k1, k2, n_segments, name, face_groups):
+    """The request checked against the working copy ``prep``.
+
+    Returns
+    -------
+    n_segments : int or None
+    k1, k2 : (n_working_vertices,) float64 arrays
+    face_groups : (n_faces,) int64 array (per working face) or None
+    """
+    n_faces = prep.faces.shape[0]
+    v = prep.vertices
+    if n_segments is not None and not (isinstance(n_segments, (int, np.integer))
+                                       and not isinstance(n_segments, bool)):
+        raise ParameterError(f"n_segments must be an integer or None, got {n_segments!r}")
+    if n_segments is not None:
+        n_segments = int(n_segments)  # numpy's small integer types overflow in the arithmetic below
+    if n_segments is not None and not 1 <= n_segments <= n_faces:
+        extra = (f" (of its {prep.n_input_faces} faces, {prep.n_input_faces - n_faces} have no "
+                 "area or repeat another)" if n_faces < prep.n_input_faces else "")
+        raise ParameterError(f"n_segments={n_segments} must be between 1 and the number of "
+                             f"faces ({n_faces}){extra}")
+    k1 = np.asarray(k1, np.float64)
+    k2 = np.asarray(k2, np.float64)
+    if k1.shape != (v.shape[0],) or k2.shape != (v.shape[0],):
+        raise ParameterError(f"mesh {name}: curvature arrays must have shape ({v.shape[0]},), "
+                             f"got {k1.shape} and {k2.shape}")
+    if not (np.all(np.isfinite(k1)) and np.all(np.isfinite(k2))):
+        raise ParameterError(f"mesh {name}: curvature arrays contain NaN or inf")
+    if face_groups is not None:
+        face_groups = np.asarray(face_groups, np.int64)
+        if face_groups.shape != (prep.n_input_faces,):
+            raise ParameterError(f"mesh {name}: face_groups has shape {face_groups.shape}, "
+                                 f"expected ({prep.n_input_faces},)")
+        face_groups = face_groups[prep.input_face]
+    return n_segments, k1, k2, face_groups
+
+
+@dataclass(frozen=True, repr=False)
+class FaceSignals(ShortRepr):
+    """Per-face signals of the scaled working mesh.
+
+    Attributes
+    ----------
+    shape_index : (n_faces,) float64 array, NaN on flat faces.
+    curvedness : (n_faces,) float64 array (1 / length of the scaled mesh).
+    flat : (n_faces,) bool array.
+    scale : float, the mesh's average radius (scaled mesh units).
+    total_area : float
+    field_at : callable(fraction, concave=False) -> CurvatureField, the surface's
+        curvature averaged over ``fraction * sqrt(total_area)`` (cached dihedral angles).
+    """
+
+    shape_index: np.ndarray
+    curvedness: np.ndarray
+    flat: np.ndarray
+    scale: float
+    total_area: float
+    field_at: Callable
+
+
+def face_signals(v, f, adj, areas, unit, k1, k2, params):
+    """Shape index, curvedness and flatness per face (:class:`FaceSignals`).
+
+    ``v``: the working vertices scaled by ``unit``; ``k1``, ``k2``: curvatures per
+    working vertex in the input's units.
+    """
+
+    # Curvatures (1 / length) in the units of the scaled mesh.
+    k1, k2 = shp.sort_principal_curvatures(k1 / unit, k2 / unit)
+    total_area = float(areas.sum())
+    theta_edges = None
+
+    def field_at(fraction, concave=False):
+        # The curvature of the surface at a fixed scale (a fraction of
+        # sqrt(area)), from every edge's dihedral angle: independent of how the
+        # surface is triangulated (see surface_scale). ``concave``: from the
+        # concave edges alone, so nearby convex bends cannot cancel a crease.
+        nonlocal theta_edges
+        if theta_edges is None:
+            theta_edges = dg.dihedral_angles(v, f, adj)
+        angles = np.minimum(theta_edges, 0.0) if concave else theta_edges
+        return ss.surface_curvature(v, f, adj.edges, angles, fraction * np.sqrt(total_area),
+                                    areas=areas)
+
+    if params["curvature_scale"]:
+        field = field_at(params["curvature_scale"])
+        fk1, fk2 = field.k1, field.k2
+    else:
+        fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
+    if params["curvature_smoothing"]:
+        fk = smooth_face_values(np.stack([fk1, fk2], axis=1), adj, areas,
+                                params["curvature_smoothing"])
+        fk1, fk2 = fk[:, 0], fk[:, 1]
+    scale = shp.mesh_scale(v, f, areas)
+    curv = shp.curvedness(fk1, fk2)
+    flat = shp.flat_faces(curv, scale, params["flat_threshold"])
+    si = shp.shape_index(fk1, fk2)
+    si[flat] = np.nan
+    return FaceSignals(shape_index=si, curvedness=curv, flat=flat, scale=scale,
+                       total_area=total_area, field_at=field_at)
+
+
+@dataclass(frozen=True, repr=False)
+class SimilarityGraph(ShortRepr):
+    """The weighted dual graph the cuts run on.
+
+    Attributes
+    ----------
+    adjacency : (n_faces, n_faces) csr_matrix, the similarity weights.
+    lengths : (n_faces, n_faces) csr_matrix, each link's plain length in the weights' unit.
+    volume : (n_faces,) float64 array or None (the weighted degree).
+    cell : float, the area of the virtual triangle the lengths are measured in.
+    by_area : bool, whether parts weigh their area (``volume="area"``).
+    """
+
+    adjacency: sp.csr_matrix
+    lengths: sp.csr_matrix
+    volume: np.ndarray | None
+    cell: float
+    by_area: bool
+
+
+def similarity_graph(v, f, adj, areas, signals, params):
+    """The dual graph's weights, link lengths and volumes (:class:`SimilarityGraph`)."""
+    n_faces = f.shape[0]
+    si, scale, field_at, total_area = (signals.shape_index, signals.scale, signals.field_at,
+                                       signals.total_area)
+
+    rule = params["band_rule"]
+    if params["link_components"]:
+        links = dg.face_links(v, f, adj, areas, proximity=params["proximity"],
+                              speck_fraction=params["speck_fraction"], scale=scale)
+    else:
+        links = dg.manifold_links(v, adj)
+    # volume="area": parts weigh their surface area everywhere (the embedding's
+    # mass, the sweep's volume, the minimum part, the scores): nothing depends on
+    # how many triangles cover a region.
+    by_area = params["volume"] == "area"
+    edge = links.kind == dg.EDGE
+    # Lengths are measured in ``length_unit``. With volume="area" that is the
+    # edge of a virtual equilateral triangle of area ``cell`` (a fixed fraction
+    # of the surface, never the mesh's own triangles), and a face weighs what
+    # such triangles would (size = area / cell, volume = 3 area / cell, the
+    # degree of a face of an evenly meshed surface): the cut statistics are then
+    # in the degree model's units (within ~15 % on an evenly meshed torus; the
+    # cell's size cancels out of every score), so the thresholds carry over,
+    # while nothing depends on where the triangles are small.
+    cell = total_area * 1e-4
+    length_unit = np.sqrt(4 * cell / np.sqrt(3)) if by_area else \
+        (links.lengths[edge].mean() if edge.any() else 1.0)
+    w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
+                        band=tuple(params["band"]), band_weight=params["band_weight"],
+                        concavity=params["concavity"], convexity=params["convexity"],
+                        edge_length=params["edge_length"], length_unit=length_unit,
+                        sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
+                        sharp_line=params["sharp_line"] * scale,
+                        bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
+                              if params["bend_scale"] else None))
+    a = dg.similarity_matrix(links, w, n_faces)
+    # The plain length of every link, in the weights' unit: each split's cut
+    # length and crease strength (the mean similarity factor along the cut).
+    plain = dg.similarity_matrix(links, np.maximum(links.lengths / length_unit, 1e-300),
+                                 n_faces)
+    volume = 3 * areas / cell if by_area else None  # None: the weighted degree
+    return SimilarityGraph(adjacency=a, lengths=plain, volume=volume, cell=cell, by_area=by_area)
+
+
+def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, seed, progress,
+                  watch):
+    """Coarsen (when the preset asks) and cut recursively.
+
+    Returns
+    -------
+    hier : Hierarchy
+    base : csr_matrix, the graph of faces (or of face groups) the clean-up runs on.
+    base_area : (n,) float array, its node areas.
+    groups : (n_faces,) int array of face groups, or None.
+    coarse : Coarsening or None.
+    """
+    a, plain, volume, cell, by_area = (graph_.adjacency, graph_.lengths, graph_.volume,
+                                       graph_.cell, graph_.by_area)
+    n_faces = a.shape[0]
+
+    # Automatic mode: parts under min_fragment_fraction of the area are not cut
+    # off at all (merging them afterwards would change the count of every level).
+    # With one hierarchy for every count, both modes share that floor.
+    smallest = params["min_fraction"] if n_segments is not None and not params["one_hierarchy"] \
+        else max(params["min_fraction"], params["min_fragment_fraction"])
+    min_faces = max(int(params["min_faces"]), int(np.ceil(smallest * n_faces)), 1)
+    min_area = float(smallest)
+    if n_segments is not None and (not params["one_hierarchy"] or n_segments * smallest > 0.5):
+        # A requested count must stay reachable: parts may get as small as a
+        # quarter of the average part. With one hierarchy only for counts past
+        # what the floor allows (more than the automatic run ever records, at
+        # most 2 x 12 + 2 levels), so that every recorded level matches -k K.
+        min_faces = max(1, min(min_faces, n_faces // (4 * n_segments)))
+        min_area = min(min_area, 0.25 / n_segments)
+    # Polygons of the input are atomic: the recursion and the clean-up run on the
+    # quotient graph whose nodes are the face groups (weights and volumes summed,
+    # exactly as in coarsening), and labels are projected back to faces.
+    base, base_area, base_volume, base_faces, groups = a, areas, volume, None, None
+    if face_groups is not None:
+        groups = np.unique(face_groups, return_inverse=True)[1].ravel()
+        m = int(groups.max()) + 1
+        face_volume = np.asarray(a.sum(axis=1)).ravel() if volume is None else volume
+        base = aggregate_graph(a, groups, m)
+        plain = aggregate_graph(plain, groups, m)
+        base_area = np.bincount(groups, weights=areas, minlength=m)
+        base_volume = np.bincount(groups, weights=face_volume, minlength=m)
+        base_faces = np.bincount(groups, minlength=m)
+    graph, g_area, g_volume, node_faces, coarse = base, base_area, base_volume, base_faces, None
+    # Coarsen only when every requested part can still hold many aggregates.
+    if params["coarsen"] and n_faces > params["coarsen_above"] \
+            and (n_segments is None or n_segments * 10 <= params["coarsen"]):
+        vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
+        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]), equal_area=by_area)
+        graph, g_area, g_volume = coarse.adjacency, coarse.area, coarse.volume
+        plain = aggregate_graph(plain, coarse.groups, graph.shape[0])
+        node_faces = np.bincount(coarse.groups, weights=base_faces,
+                                 minlength=graph.shape[0]).astype(np.int64)
+    watch.lap("coarsen")
+    hier = recursive_bisection(
+        graph, n_segments, area=g_area, volume=g_volume, split_order=params["split_order"],
+        n_vectors=int(params["n_vectors"]), solver=params["solver"], seed=seed,
+        min_faces=min_faces, max_score=float(params["max_score"]),
+        max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
+        normalize=bool(params["normalize_rows"]), warm_start=bool(params["warm_start"]),
+        progress=progress, node_faces=node_faces, balance=float(params["balance"]),
+        forced_score=params["forced_score"], forced_balance=params["forced_balance"],
+        size=g_area / cell if by_area else None,
+        min_size=min_area * total_area / cell if by_area else None,
+        mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
+        stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]))
+    if coarse is not None:
+        hier.face_map = coarse.groups
+    watch.lap("cuts")
+    return hier, base, base_area, groups, coarse
+
+
+class Postprocess:
+    """Boundary refinement + fragment merging applied to every level read off, on the
+    graph the recursion ran on (faces, or polygons); ``project`` maps its nodes to faces."""
+
+    def __init__(self, adjacency, areas, rounds, min_fraction, enabled, project=None,
+                 partner=None):
+        self.adjacency, self.areas = adjacency, areas
+        self.rounds, self.min_fraction, self.enabled = rounds, min_fraction, enabled
+        self.project, self.partner = project, partner
+
+    def __call__(self, labels):
+        lab = labels
+        if self.enabled:
+            lab = refine_boundaries(self.adjacency, lab, self.rounds) if self.rounds else lab
+            lab = merge_fragments(self.adjacency, lab, self.areas, self.min_fraction)
+        if self.project is not None:
+            lab = np.asarray(lab)[self.project]
+        if self.partner is not None:
+            lab = np.asarray(lab)[self.partner]  # working faces -> every input face
+        return canonical_labels(lab) if self.project is not None or self.partner is not None \
+            else lab
