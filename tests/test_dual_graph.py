@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from meshlab_spectral.core import dual_graph as dg
+from meshlab_spectral.core import weights as wt
 from meshlab_spectral.core import synthetic
 
 
@@ -35,13 +36,13 @@ def test_paper_weights_band_rules():
     f = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2]])
     adj = dg.face_adjacency(f)
     si = np.array([0.3, 0.45, 0.9])
-    both = dg.paper_weights(si, adj, rule="both")
-    either = dg.paper_weights(si, adj, rule="either")
+    both = wt.paper_weights(si, adj, rule="both")
+    either = wt.paper_weights(si, adj, rule="either")
     lookup = {tuple(p): i for i, p in enumerate(adj.pairs.tolist())}
     assert both[lookup[(0, 1)]] == 0.1 and both[lookup[(1, 2)]] == 1.0
     assert either[lookup[(1, 2)]] == 0.1
     # band is half-open (0.25, 0.5]; NaN (flat) is never in it
-    assert dg.in_band(np.array([0.25, 0.5, np.nan])).tolist() == [False, True, False]
+    assert wt.in_band(np.array([0.25, 0.5, np.nan])).tolist() == [False, True, False]
 
 
 def test_similarity_matrix_is_symmetric_with_zero_diagonal():
@@ -85,13 +86,13 @@ def test_sharp_creases_keep_only_lines_at_least_min_length_long():
     c = v[f].mean(axis=1)
     on_fold = (c[links.pairs[:, 0], 0] < 1.0) != (c[links.pairs[:, 1], 0] < 1.0)
     assert on_fold.sum() == 5                       # m = 5 edges along the fold
-    every = dg.sharp_creases(v, f, links, np.radians(45.0))
+    every = wt.sharp_creases(v, f, links, np.radians(45.0))
     np.testing.assert_array_equal(every, on_fold)
     # The fold is one line of length 2.0 (hand-computed: the strip's width).
-    np.testing.assert_array_equal(dg.sharp_creases(v, f, links, np.radians(45.0), min_length=1.99), on_fold)
-    assert not dg.sharp_creases(v, f, links, np.radians(45.0), min_length=2.01).any()
+    np.testing.assert_array_equal(wt.sharp_creases(v, f, links, np.radians(45.0), min_length=1.99), on_fold)
+    assert not wt.sharp_creases(v, f, links, np.radians(45.0), min_length=2.01).any()
     # A 90-degree fold is not sharp at 95 degrees.
-    assert not dg.sharp_creases(v, f, links, np.radians(95.0)).any()
+    assert not wt.sharp_creases(v, f, links, np.radians(95.0)).any()
 
 
 @pytest.mark.parametrize("n", [1, 2, 6])
@@ -103,11 +104,11 @@ def test_sharp_lines_of_a_box_are_its_twelve_edges_joined_at_the_corners(n):
     assert across.sum() == 12 * n
     # Every link across an edge of the box is sharp, even at the corners, where a
     # triangle has two sharp edges (the other bends 0), and nothing else is.
-    sharp = dg.sharp_creases(v, f, links, np.radians(45.0))
+    sharp = wt.sharp_creases(v, f, links, np.radians(45.0))
     np.testing.assert_array_equal(sharp, across)
     # One network: 4 * (1 + 2 + 3) = 24 long.
-    np.testing.assert_array_equal(dg.sharp_creases(v, f, links, np.radians(45.0), min_length=23.99), across)
-    assert not dg.sharp_creases(v, f, links, np.radians(45.0), min_length=24.01).any()
+    np.testing.assert_array_equal(wt.sharp_creases(v, f, links, np.radians(45.0), min_length=23.99), across)
+    assert not wt.sharp_creases(v, f, links, np.radians(45.0), min_length=24.01).any()
 
 
 def test_a_coarse_curve_is_not_a_sharp_crease():
@@ -117,8 +118,8 @@ def test_a_coarse_curve_is_not_a_sharp_crease():
     links = dg.manifold_links(v, dg.face_adjacency(f))
     theta = np.degrees(np.abs(dg.dihedral_angles(v, f, links)))
     assert (theta > 25.0).sum() > 20 and theta.max() < 45.0
-    assert not dg.sharp_creases(v, f, links, np.radians(25.0)).any()
-    assert not dg.sharp_creases(v, f, links, np.radians(45.0)).any()
+    assert not wt.sharp_creases(v, f, links, np.radians(25.0)).any()
+    assert not wt.sharp_creases(v, f, links, np.radians(45.0)).any()
 
 
 def test_nearest_face_of_another_component_matches_brute_force():

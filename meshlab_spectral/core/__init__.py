@@ -1,8 +1,8 @@
 """The numerical core: triangle arrays in, face labels out (numpy and scipy only).
 
 Stages in the order data flows: :mod:`.shape_index` (principal curvatures ->
-shape index, curvedness, flatness), :mod:`.dual_graph` (face adjacency and
-similarity weights), :mod:`.spectral` (the generalised eigenproblem
+shape index, curvedness, flatness), :mod:`.dual_graph` (face adjacency and links),
+:mod:`.weights` (similarity weights), :mod:`.spectral` (the generalised eigenproblem
 ``L u = lambda D u``), :mod:`.cheeger` (the normalized Cheeger sweep),
 :mod:`.bisection` (the best 2-way cut of a part), :mod:`.hierarchy` (the tree of
 cuts as data), :mod:`.recursive` (recursive 2-way cuts), helped by

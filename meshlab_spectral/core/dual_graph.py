@@ -1,23 +1,12 @@
-"""Stage 2: the face dual graph and its similarity weights.
+"""Stage 2a: the face dual graph.
 
 Faces are nodes. Two faces are linked when they share a *manifold* edge, an
 edge used by exactly two faces. Boundary edges (one face) link nothing;
 non-manifold edges (three or more faces) also link nothing, so a fan of faces
 around such an edge is only connected through its other edges (pymeshlab's
 curvature filter refuses such meshes anyway; see ``meshlab_spectral.meshlab``).
-
-Weights
--------
-``paper_weights`` is the published rule: a pair of adjacent faces gets 0.1
-when it lies in the hyperbolic band ``0.25 < SI <= 0.5`` and 1 otherwise.
-"The shape index of the two adjacent faces" is read as *both* faces in the
-band (``band_rule="both"``); ``"either"`` and ``"mean"`` (the mean of the two
-shape indices in the band) are available. Flat faces have no shape index and
-are never in the band.
-
-``edge_weights`` generalises it for the other presets: the shape-index factor
-times an optional concavity factor from the dihedral angle and an optional
-shared-edge-length factor, so the cut cost approaches a boundary length.
+:func:`face_links` adds the links of real-world meshes (fans, nearby
+components, specks). The weight of each link is :mod:`.weights`' (stage 2b).
 """
 
 from __future__ import annotations
@@ -30,26 +19,14 @@ import scipy.sparse as sp
 from .reprs import ShortRepr
 
 if TYPE_CHECKING:
-    from .._types import ArrayLike, Floats, NDArray
+    from .._types import ArrayLike, Floats
 
-__all__ = [
-    "FaceAdjacency",
-    "FaceLinks",
-    "manifold_links",
-    "face_links",
-    "sharp_creases",
-    "face_adjacency",
-    "face_normals",
-    "dihedral_angles",
-    "in_band",
-    "paper_weights",
-    "edge_weights",
-    "similarity_matrix",
-    "HYPERBOLIC_BAND",
-]
+__all__ = ["FaceAdjacency", "FaceLinks", "manifold_links", "face_links", "face_adjacency",
+           "face_normals", "dihedral_angles", "similarity_matrix", "HYPERBOLIC_BAND",
+           "EDGE", "FAN", "NEAR", "SPECK"]
+
 
 HYPERBOLIC_BAND = (0.25, 0.5)
-
 
 @dataclass(frozen=True, repr=False)
 class FaceAdjacency(ShortRepr):
@@ -77,7 +54,6 @@ class FaceAdjacency(ShortRepr):
     boundary_edges: np.ndarray | None = None
     boundary_faces: np.ndarray | None = None
     nonmanifold_faces: list | None = None
-
 
 def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     """Face pairs across manifold edges, found with a sort-based edge table.
@@ -131,7 +107,6 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
         nonmanifold_faces=[np.unique(owner[s:s + c]) for s, c in zip(many, counts[counts > 2])],
     )
 
-
 def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Unit face normals (right-hand rule), shape (n_faces, 3)."""
     v = np.asarray(vertices, np.float64)
@@ -139,7 +114,6 @@ def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(length > 0, length, 1.0)
-
 
 def dihedral_angles(vertices, faces, adjacency, normals=None):
     """Signed exterior dihedral angle per adjacent pair, in radians.
@@ -177,7 +151,6 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
 #: Kinds of :class:`FaceLinks`.
 EDGE, FAN, NEAR, SPECK = 0, 1, 2, 3
 
-
 @dataclass(frozen=True, repr=False)
 class FaceLinks(ShortRepr):
     """Face pairs the similarity graph connects, and what cutting each one costs.
@@ -200,7 +173,6 @@ class FaceLinks(ShortRepr):
     kind: np.ndarray | None
     edges: np.ndarray | None = None
 
-
 def manifold_links(vertices, adjacency):
     """The manifold edges of ``adjacency`` as FaceLinks (lengths of the shared edges)."""
     v = np.asarray(vertices, np.float64)
@@ -208,7 +180,6 @@ def manifold_links(vertices, adjacency):
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) if e.size else np.zeros(0)
     return FaceLinks(adjacency.pairs, length, np.zeros(adjacency.pairs.shape[0], np.int8),
                      np.asarray(e, np.int64).reshape(-1, 2))
-
 
 def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fraction=0.01,
                scale=None):
@@ -276,7 +247,6 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
     edges[:base.edges.shape[0]] = base.edges
     return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds), edges)
 
-
 def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     """For each face, distance to and index of the nearest face centroid in another
     component, where that distance is at most ``reach`` or ``exact`` is set for the face
@@ -324,181 +294,6 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
             break
         k *= 4
     return dist, idx
-
-
-def in_band(si: ArrayLike, band: tuple[float, float] = HYPERBOLIC_BAND) -> NDArray[np.bool_]:
-    """``band[0] < si <= band[1]``; NaN (flat faces) is never in the band."""
-    si = np.asarray(si, np.float64)
-    with np.errstate(invalid="ignore"):
-        return (si > band[0]) & (si <= band[1])
-
-
-def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, high=1.0):
-    """The published similarity: ``low`` for a pair in the hyperbolic band, else ``high``.
-
-    Parameters
-    ----------
-    si : (n_faces,) float array, shape index with NaN on flat faces.
-    adjacency : FaceAdjacency, FaceLinks or an (n_pairs, 2) array of face pairs.
-    band : (float, float), the half-open band ``(lo, hi]``.
-    rule : {"both", "either", "mean"}
-        How the two faces' shape indices are read (see module doc).
-    low, high : float
-
-    Returns
-    -------
-    (n_pairs,) float64 array of weights.
-    """
-    pairs = adjacency.pairs if hasattr(adjacency, "pairs") else np.asarray(adjacency)
-    p, q = pairs[:, 0], pairs[:, 1]
-    if rule == "both":
-        hyper = in_band(si[p], band) & in_band(si[q], band)
-    elif rule == "either":
-        hyper = in_band(si[p], band) | in_band(si[q], band)
-    elif rule == "mean":
-        hyper = in_band(0.5 * (si[p] + si[q]), band)
-    else:
-        raise ValueError(f"band_rule must be 'both', 'either' or 'mean', got {rule!r}")
-    return np.where(hyper, low, high).astype(np.float64)
-
-
-def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
-                 band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
-                 normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
-                 sharp_line=0.0, bend=None):
-    """Similarity weights of the presets: shape-index factor x concavity x length.
-
-    Parameters
-    ----------
-    vertices, faces, si : as in :func:`paper_weights`.
-    adjacency : FaceAdjacency (its manifold edges) or FaceLinks (with
-        non-manifold fans, proximity and speck links, see :func:`face_links`).
-    si_rule : {"both", "either", "mean", None}
-        Shape-index rule; ``None`` switches the paper's factor off.
-    band_weight : float, the factor for pairs in the band (the paper's 0.1).
-    concavity : float >= 0
-        Strength of the dihedral factor ``exp(-concavity * theta / pi)`` on
-        concave edges of exterior angle ``theta``; 0 switches it off.
-    convexity : float >= 0
-        The same factor on convex edges (usually much weaker, or 0).
-    edge_length : bool
-        Multiply by the shared edge's length divided by ``length_unit``, so a
-        cut's cost is its boundary length.
-    normals : (n_faces, 3) float array, optional
-    length_unit : float, optional; the mean edge length by default (which
-        depends on the triangle count), e.g. the average radius instead.
-    sharp_angle : float, degrees; a manifold edge whose dihedral angle
-        (convex or concave) is at least this while every other edge of its two
-        faces that bends less than this bends less than a third as much is a
-        sharp crease (CAD-like geometry: smooth or flat patches meeting at an
-        edge, two such edges at a corner; a coarsely sampled curve bends its
-        neighbouring edges alike), and its weight is multiplied by
-        ``sharp_weight``. 0 switches it off.
-    sharp_line : float, same units as the vertices; only creases on a line of
-        sharp edges at least this long count (a CAD feature line; the isolated
-        bent edges of a coarse organic mesh do not). 0: every sharp edge.
-
-    bend : (n_pairs,) float array, optional: a signed bend (radians) per link,
-        e.g. the fixed-scale concave :meth:`~.surface_scale.CurvatureField.bend`;
-        the concavity and convexity factors then read the smaller (more
-        concave) of it and the dihedral angle; NaN entries: the dihedral angle.
-
-    Returns
-    -------
-    (n_pairs,) float64 array, all > 0.
-    """
-    links = adjacency if isinstance(adjacency, FaceLinks) else manifold_links(vertices, adjacency)
-    if si_rule is None:
-        w = np.ones(links.pairs.shape[0])
-    else:
-        w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
-    theta = None
-    if concavity or convexity:
-        theta = dihedral_angles(vertices, faces, links, normals=normals)
-        # The more concave of the edge's own angle and the given bend: a crease
-        # on one sharp edge and the same crease spread over many small edges
-        # both count (NaN: no bend for that link).
-        bent = theta if bend is None else np.fmin(theta, bend)
-        scale = np.where(bent < 0, concavity, convexity)
-        w = w * np.exp(-scale * np.abs(bent) / np.pi)
-    if sharp_angle:
-        sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals,
-                              min_length=sharp_line, theta=theta)
-        w = np.where(sharp, w * sharp_weight, w)
-    # A speck is held by its nearest component whatever the geometry between them.
-    w = np.where(links.kind == SPECK, 1.0, w)
-    if edge_length:
-        assert links.lengths is not None and links.kind is not None
-        if length_unit is None:
-            edge = links.kind == EDGE
-            length_unit = links.lengths[edge].mean() if edge.any() else 1.0
-        w = w * (links.lengths / length_unit)
-    # Strictly positive weights keep the graph's connectivity intact.
-    return np.maximum(w, 1e-12)
-
-
-def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, min_length=0.0,
-                  theta=None):
-    """Manifold edges that are sharp creases: bent at least ``min_angle`` (radians,
-    either sign) and ``ratio`` times more than any other edge of their two faces
-    that is bent less than ``min_angle`` (two creases may meet at a corner),
-    and, if ``min_length`` > 0, on a line of such edges (joined at shared vertices)
-    at least ``min_length`` long (same units as the vertices). ``theta``: the
-    links' :func:`dihedral_angles` when the caller has them already.
-
-    Returns
-    -------
-    (n_links,) bool array.
-    """
-    if theta is None:
-        theta = dihedral_angles(vertices, faces, links, normals=normals)
-    theta = np.abs(theta)
-    edge = links.kind == EDGE
-    # For each face, the most bent of its other edges that are not sharp
-    # candidates themselves (bent less than min_angle): every edge of a coarsely
-    # sampled curve bends alike, while a box corner's triangle has two sharp
-    # edges meeting and one flat one.
-    ids = np.flatnonzero(edge)
-    ends = np.concatenate([links.pairs[ids, 0], links.pairs[ids, 1]])
-    vals = np.concatenate([theta[ids], theta[ids]])
-    link = np.concatenate([ids, ids])
-    soft = np.where(vals < min_angle, vals, 0.0)
-    face_max = np.zeros(len(faces))
-    np.maximum.at(face_max, ends, soft)
-    # The face's largest soft bend, unless that is this very edge: then the next one.
-    order = np.lexsort((-soft, ends))
-    e, sv, lk = ends[order], soft[order], link[order]
-    first = np.ones(order.size, bool)
-    first[1:] = e[1:] != e[:-1]
-    start = np.flatnonzero(first)
-    count = np.diff(np.append(start, order.size))
-    group = np.repeat(np.arange(start.size), count)
-    second = np.where(count > 1, sv[np.minimum(start + 1, order.size - 1)], 0.0)[group]
-    others = np.where(first, second, face_max[e])
-    other = np.zeros(links.pairs.shape[0])
-    np.maximum.at(other, lk, others)
-    sharp = edge & (theta >= min_angle) & (theta >= ratio * other)
-    if min_length > 0 and sharp.any():
-        sharp &= _crease_line_length(links, sharp, len(vertices)) >= min_length
-    return sharp
-
-
-def _crease_line_length(links, sharp, n_vertices):
-    """For each link, the total length of the line of ``sharp`` (EDGE) links it is
-    on (their edges joined where they share a mesh vertex); 0 off the line."""
-    from scipy.sparse.csgraph import connected_components
-
-    idx = np.flatnonzero(sharp)
-    ends = links.edges[idx]
-    g = sp.coo_matrix((np.ones(len(ends)), (ends[:, 0], ends[:, 1])),
-                      shape=(n_vertices, n_vertices))
-    _, comp = connected_components(g, directed=False)
-    line = comp[ends[:, 0]]
-    total = np.bincount(line, weights=links.lengths[idx], minlength=comp.max() + 1)
-    out = np.zeros(links.pairs.shape[0])
-    out[idx] = total[line]
-    return out
-
 
 def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
     """Symmetric sparse similarity matrix A with zero diagonal.

@@ -20,6 +20,7 @@ import scipy.sparse as sp
 from . import dual_graph as dg
 from . import shape_index as shp
 from . import surface_scale as ss
+from . import weights as wt
 from .coarsen import aggregate_graph, coarsen_graph
 from ..errors import ParameterError
 from .hierarchy import canonical_labels
@@ -236,7 +237,7 @@ def similarity_graph(v, f, adj, areas, signals, params):
     cell = total_area * 1e-4
     length_unit = np.sqrt(4 * cell / np.sqrt(3)) if by_area else \
         (links.lengths[edge].mean() if edge.any() else 1.0)
-    w = dg.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
+    w = wt.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"], convexity=params["convexity"],
                         edge_length=params["edge_length"], length_unit=length_unit,
