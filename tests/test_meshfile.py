@@ -197,7 +197,7 @@ def test_faces_past_the_declared_count_are_refused_not_ignored(tmp_path, binary)
 def test_running_out_of_memory_is_not_blamed_on_the_file(tmp_path, monkeypatch, capsys):
     # A MemoryError while reading (a --memory-limit) was reported as "malformed PLY data".
     from meshlab_spectral.cli import main
-    from meshlab_spectral.meshlab import meshfile
+    from meshlab_spectral.meshlab import meshfile, ply_scan
 
     path = tmp_path / "m.ply"
     path.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
@@ -207,7 +207,7 @@ def test_running_out_of_memory_is_not_blamed_on_the_file(tmp_path, monkeypatch, 
     def exhausted(*args):
         raise MemoryError
 
-    monkeypatch.setattr(meshfile, "_ply_ascii", exhausted)
+    monkeypatch.setattr(ply_scan, "_ply_ascii", exhausted)
     with pytest.raises(MemoryError):
         meshfile.scan_mesh_file(str(path))
     assert main(["segment", str(path), str(tmp_path / "o.ply")]) == 1
