@@ -133,7 +133,7 @@ def check_out_inside_the_input_folder_twice(t, r):
 
 
 def case_concurrent_batch_into_the_same_out(t):
-    from meshlab_spectral.runs.batch import BatchLock
+    from meshlab_spectral.runs.manifest import BatchLock
 
     (t / "in").mkdir()
     chain(t / "in" / "s.ply")

@@ -9,7 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from meshlab_spectral.runs.batch import load_manifest, run_batch
+from meshlab_spectral.runs.batch import run_batch
+from meshlab_spectral.runs.manifest import load_manifest
 from meshlab_spectral.cli import main
 
 PARAMS = {"n_segments": 4}  # the CLI defaults for everything else
