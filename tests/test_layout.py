@@ -228,3 +228,21 @@ def test_the_tests_run_on_the_installed_package_not_the_source_tree():
     assert os.path.isfile(os.path.join(here, "data", "human.ply"))
     assert os.path.isfile(os.path.join(here, "py.typed"))
 
+
+
+def test_no_file_above_450_lines_and_no_function_above_100():
+    # cli.py and mlx.py had grown past 800 lines each, with a 160-line parser builder.
+    too_long, long_functions = [], []
+    for root, _, files in os.walk(PKG):
+        for fn in files:
+            if not fn.endswith(".py"):
+                continue
+            path = os.path.join(root, fn)
+            text = open(path, encoding="utf-8").read()
+            if text.count("\n") > 450:
+                too_long.append(os.path.relpath(path, PKG))
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) \
+                        and node.end_lineno - node.lineno + 1 > 100:
+                    long_functions.append(f"{os.path.relpath(path, PKG)}:{node.name}")
+    assert not too_long and not long_functions, (too_long, long_functions)

@@ -231,18 +231,24 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     else:
         _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore,
               progress)
+    _finish(front, n_segments, size)
+    return front.hierarchy
+
+
+def _finish(front, n_segments, size):
+    """Why an automatic result is one part; or the error when a count was not reached."""
     if n_segments is None and not front.hierarchy.splits:
         # Automatic mode kept the mesh whole: say why (its candidate is known already).
         c = front.candidate(0)
         front.hierarchy.whole_cut = (c.kind if c.fallback is None else "small side",
                                      float(c.score))
     if n_segments is not None and len(front.leaves) < n_segments:
-        smallest = (f"{2 * rule.min_size:g} faces" if size is None
-                    else f"{200 * rule.min_size / float(np.sum(size)):.2g} % of the area")
+        min_size = front.rule.min_size
+        smallest = (f"{2 * min_size:g} faces" if size is None
+                    else f"{200 * min_size / float(np.sum(size)):.2g} % of the area")
         raise ParameterError(
             f"could only make {len(front.leaves)} segments of the requested {n_segments} "
             f"(parts smaller than {smallest} are not split)")
-    return front.hierarchy
 
 def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore, progress):
     """Split until ``n_segments`` leaves or the stopping rule; in automatic mode then

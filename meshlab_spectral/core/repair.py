@@ -203,23 +203,9 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     total = areas.sum()
     if not np.isfinite(total) or total <= 0:
         raise MeshError(f"mesh {name}: its {n_in} faces have no area: nothing to segment")
-    repeated = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
-    degenerate = repeated | (areas <= 1e-14 * total)
-    key = np.sort(wf, axis=1)
-    order = np.lexsort((np.arange(n_in), key[:, 2], key[:, 1], key[:, 0]))
-    ks = key[order]
-    dup_sorted = np.zeros(n_in, bool)
-    dup_sorted[1:] = np.all(ks[1:] == ks[:-1], axis=1)
-    duplicate = np.zeros(n_in, bool)
-    duplicate[order] = dup_sorted
-    duplicate &= ~degenerate
+    degenerate, duplicate = _degenerate_and_duplicate(wf, areas, total)
     keep = ~(degenerate | duplicate)
-    if degenerate.any():
-        notes.append(f"{int(degenerate.sum())} of {n_in} faces have zero area; they take the "
-                     "label of a neighbouring face")
-    if duplicate.any():
-        notes.append(f"{int(duplicate.sum())} duplicate faces (the same three vertices twice); "
-                     "they take the label of their twin")
+    notes += _dropped_notes(degenerate, duplicate)
     kept = np.flatnonzero(keep)
     wf = wf[kept]
 
@@ -263,6 +249,34 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
                         scale=scale, defects=defects,
                         notes=notes, source=(vertices, faces,
                                              _contents_checksum(vertices, faces) if checksum else None))
+
+
+def _dropped_notes(degenerate, duplicate):
+    notes = []
+    if degenerate.any():
+        notes.append(f"{int(degenerate.sum())} of {degenerate.size} faces have zero area; they "
+                     "take the label of a neighbouring face")
+    if duplicate.any():
+        notes.append(f"{int(duplicate.sum())} duplicate faces (the same three vertices twice); "
+                     "they take the label of their twin")
+    return notes
+
+
+def _degenerate_and_duplicate(wf, areas, total):
+    """(degenerate, duplicate): faces with a repeated corner or no area, and every copy of
+    a face but the first (not counting degenerate ones), shape (n_faces,) each."""
+    n_in = wf.shape[0]
+    repeated = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
+    degenerate = repeated | (areas <= 1e-14 * total)
+    key = np.sort(wf, axis=1)
+    order = np.lexsort((np.arange(n_in), key[:, 2], key[:, 1], key[:, 0]))
+    ks = key[order]
+    dup_sorted = np.zeros(n_in, bool)
+    dup_sorted[1:] = np.all(ks[1:] == ks[:-1], axis=1)
+    duplicate = np.zeros(n_in, bool)
+    duplicate[order] = dup_sorted
+    duplicate &= ~degenerate
+    return degenerate, duplicate
 
 
 def _used(indices, n):

@@ -250,13 +250,7 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
     params = normalize_params(params)
     out_dir = os.path.abspath(out_dir)
     root, paths = find_inputs(source, exclude_dir=out_dir)
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise ParameterError(f"{out_dir} exists and is not a folder")
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"cannot create the output folder {out_dir} ({exc.strerror})") \
-            from None
+    _make_output_folder(out_dir)
     with BatchLock(out_dir):
         manifest = read_manifest(out_dir)
         produced = {os.path.abspath(o["path"]) for e in manifest.entries.values()
@@ -268,24 +262,8 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
         if clash:
             raise ParameterError(f"outputs would replace inputs ({', '.join(clash[:3])}); "
                                  "choose an output folder other than the input folder")
-        todo, skipped, failed_before, fresh = [], 0, 0, []
-        for path, rel in zip(paths, rels):
-            try:
-                key = task_key(path, params)
-            except OSError as exc:
-                fresh.append({"input": rel, "source": path, "status": "failed", "key": None,
-                              "error": f"cannot read: {exc.strerror or exc}"})
-                continue
-            entry = manifest.entries.get(rel, {})
-            if entry.get("key") == key:
-                if entry.get("status") == "done" and _outputs_intact(entry) \
-                        and [o["path"] for o in entry["outputs"]] == plan[rel]:
-                    skipped += 1
-                    continue
-                if entry.get("status") == "failed" and not retry_failed:
-                    failed_before += 1
-                    continue
-            todo.append((rel, path, plan[rel], key))
+        todo, skipped, failed_before, fresh = _select_work(paths, rels, plan, manifest, params,
+                                                           retry_failed)
         log = _open_own_file(os.path.join(out_dir, MANIFEST), "a")
         finished = [0]
 
@@ -337,6 +315,41 @@ def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
                         failed=n_failed_now, failed_before=failed_before,
                         total=len(paths), seconds=time.perf_counter() - t0,
                         failures=failures, problems=manifest.problems)
+
+
+def _make_output_folder(out_dir):
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ParameterError(f"{out_dir} exists and is not a folder")
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create the output folder {out_dir} ({exc.strerror})") \
+            from None
+
+
+def _select_work(paths, rels, plan, manifest, params, retry_failed):
+    """What a run must do: (todo as (rel, path, outputs, key), skipped count, count of
+    earlier failures left alone, records of inputs that cannot even be read)."""
+    todo, skipped, failed_before, fresh = [], 0, 0, []
+    for path, rel in zip(paths, rels):
+        try:
+            key = task_key(path, params)
+        except OSError as exc:
+            fresh.append({"input": rel, "source": path, "status": "failed", "key": None,
+                          "error": f"cannot read: {exc.strerror or exc}"})
+            continue
+        entry = manifest.entries.get(rel, {})
+        if entry.get("key") == key:
+            if entry.get("status") == "done" and _outputs_intact(entry) \
+                    and [o["path"] for o in entry["outputs"]] == plan[rel]:
+                skipped += 1
+                continue
+            if entry.get("status") == "failed" and not retry_failed:
+                failed_before += 1
+                continue
+        todo.append((rel, path, plan[rel], key))
+    return todo, skipped, failed_before, fresh
+
 
 def _run_dask(client, todo, params, on_done, threads=1):
     """Submit every mesh to a Dask cluster; lost workers' tasks are rerun by Dask."""

@@ -288,33 +288,39 @@ def load_script(path: PathLike, base_dir: PathLike | None = None,
                             "GUI names as saved by MeshLab or pymeshlab's save_filter_script")
             continue
         step.native = native
-        valid = _native_params(native)
-        for pname, attrs in step.params.items():
-            py = _python_param(pname, valid)
-            if py is None:
-                close = difflib.get_close_matches(pname.lower(), sorted(valid), n=3)
-                errors.append(f"line {attrs['line']}: filter {step.name!r} has no parameter "
-                              f"{pname!r}" + (f" (did you mean {', '.join(close)}?)" if close else "")
-                              + f"; valid: {', '.join(sorted(valid)) or 'none'}")
-                continue
-            if not attrs.get("type"):
-                default = _native_defaults(native).get(py)
-                errors.append(f"line {attrs['line']}: filter {step.name!r} parameter {pname!r} "
-                              f"has no type attribute (pymeshlab would silently ignore its value); "
-                              f"add type=\"{_rich_type_of(default)}\" as MeshLab writes it")
-                continue
-            real_type = NATIVE_FILE_PARAMS.get((native, py))
-            if real_type and attrs["type"] != real_type:
-                # The parameter's own type decides what pymeshlab does with the value,
-                # not the type the script claims: check it (and write it) as what it is.
-                attrs["type"] = real_type
-            _check_value(step, pname, attrs, attrs["type"], base_dir, errors)
-            _bind_file_value(attrs, rules, base_dir, errors)
+        _check_native_params(step, native, base_dir, rules, errors)
         step.xml = _serialize(step)
     if errors:
         errors.sort(key=_line_of)  # in the order of the file
         raise ScriptError(f"{path}: {len(errors)} problem(s), nothing was run:\n  " + "\n  ".join(errors))
     return FilterScript(path, steps, base_dir, overwrite)
+
+
+def _check_native_params(step, native, base_dir, rules, errors):
+    """Every parameter of a native filter step: its name as pymeshlab knows it, a type
+    attribute, and its value as that type (file parameters by their real type)."""
+    valid = _native_params(native)
+    for pname, attrs in step.params.items():
+        py = _python_param(pname, valid)
+        if py is None:
+            close = difflib.get_close_matches(pname.lower(), sorted(valid), n=3)
+            errors.append(f"line {attrs['line']}: filter {step.name!r} has no parameter "
+                          f"{pname!r}" + (f" (did you mean {', '.join(close)}?)" if close else "")
+                          + f"; valid: {', '.join(sorted(valid)) or 'none'}")
+            continue
+        if not attrs.get("type"):
+            default = _native_defaults(native).get(py)
+            errors.append(f"line {attrs['line']}: filter {step.name!r} parameter {pname!r} "
+                          f"has no type attribute (pymeshlab would silently ignore its value); "
+                          f"add type=\"{_rich_type_of(default)}\" as MeshLab writes it")
+            continue
+        real_type = NATIVE_FILE_PARAMS.get((native, py))
+        if real_type and attrs["type"] != real_type:
+            # The parameter's own type decides what pymeshlab does with the value,
+            # not the type the script claims: check it (and write it) as what it is.
+            attrs["type"] = real_type
+        _check_value(step, pname, attrs, attrs["type"], base_dir, errors)
+        _bind_file_value(attrs, rules, base_dir, errors)
 
 
 def _line_of(message):
