@@ -542,3 +542,55 @@ def test_an_inside_out_mesh_gets_the_shape_index_of_the_outward_one(chain):
     # (0.003 here); without the sign turn the shape index is inverted (1 - SI: about 0.99).
     assert np.abs(si[both] - si_inv[both]).max() < 0.02
     assert np.mean(turned.labels == out.labels) > 0.95
+
+
+def test_overlapping_calls_in_two_threads_give_the_caller_its_blas_threads_back(chain):
+    # Two segment() calls overlapping in two threads left OpenBLAS at 1 thread for good:
+    # the second call saved the first one's limit as the original.
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import threading
+
+    from meshlab_spectral.core.segmentation import blas_threads
+
+    def blas():
+        return [p["num_threads"] for p in threadpoolctl.threadpool_info()
+                if p["user_api"] == "blas"]
+
+    outside = blas()
+    if not outside or max(outside) < 2:
+        pytest.skip("BLAS runs one thread here already")
+    # The overlap A in, B in, A out, B out, made deterministic with events.
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+    inside = {}
+
+    def first():
+        with blas_threads(1):
+            inside["a"] = blas()
+            a_in.set()
+            b_in.wait(10)
+        a_out.set()
+
+    def second():
+        a_in.wait(10)
+        with blas_threads(1):
+            b_in.set()
+            a_out.wait(10)
+            inside["b after a left"] = blas()
+
+    threads = [threading.Thread(target=first), threading.Thread(target=second)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    assert inside["a"] == [1] * len(outside)
+    assert blas() == outside
+    # And real calls overlapping in two threads.
+    v, f, _ = chain
+    k = np.zeros(len(v))
+    runs = [threading.Thread(target=ms_.segment, args=(v, f, k, k, 2), kwargs={"threads": 1})
+            for _ in range(2)]
+    for t in runs:
+        t.start()
+    for t in runs:
+        t.join(60)
+    assert blas() == outside

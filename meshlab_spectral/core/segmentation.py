@@ -9,8 +9,10 @@ of one run are the functions of :mod:`.stages`.
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
@@ -264,11 +266,38 @@ def segment_prepared(prepared: PreparedMesh, k1: ArrayLike, k2: ArrayLike,
     if threads is None:
         return _segment(prepared, k1, k2, n_segments, preset, params, seed, name, progress,
                         face_groups)
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=int(threads)):
+    with blas_threads(int(threads)):
         return _segment(prepared, k1, k2, n_segments, preset, params, seed, name, progress,
                         face_groups)
+
+
+_LIMIT_LOCK = threading.Lock()
+_LIMIT: dict = {"depth": 0, "limiter": None}
+
+
+@contextlib.contextmanager
+def blas_threads(n: int) -> Iterator[None]:
+    """BLAS/OpenMP thread pools limited to ``n`` threads while inside; restored after.
+
+    The limit is process-wide, so calls that overlap in several threads share one:
+    the first to enter sets it, the last to leave restores the caller's setting
+    (with one limiter per call, the second call saved the first one's limit as
+    "original" and left BLAS at 1 thread for good).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with _LIMIT_LOCK:
+        if _LIMIT["depth"] == 0:
+            _LIMIT["limiter"] = threadpool_limits(limits=n)
+        _LIMIT["depth"] += 1
+    try:
+        yield
+    finally:
+        with _LIMIT_LOCK:
+            _LIMIT["depth"] -= 1
+            if _LIMIT["depth"] == 0:
+                _LIMIT["limiter"].restore_original_limits()
+                _LIMIT["limiter"] = None
 
 
 def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, face_groups):
