@@ -1,5 +1,6 @@
 """Choosing the number of parts by looking: the HTML page, the polyscope viewer, the renderer."""
 
+import json
 import os
 import re
 import shutil
@@ -306,3 +307,48 @@ def test_a_big_mesh_is_shown_simplified_and_saved_per_input_face(chain_mesh, tmp
     assert out.returncode == 0, out.stderr
     labels = [int(x) for x in json.loads(out.stdout)["text"].split()]
     assert labels == seg.labels_at(2).tolist()
+
+
+_CALLER_POLYSCOPE = r"""
+import sys, json
+import numpy as np, polyscope as ps
+from meshlab_spectral.views.render import render_views
+v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]); f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+colors = np.array([[255, 0, 0]] * 4)
+if sys.argv[2] == "caller":
+    ps.set_use_prefs_file(False)
+    ps.init("openGL3_egl")
+    ps.set_up_dir("x_up"); ps.set_window_size(640, 480)
+    ps.look_at((3.0, 1.0, 2.0), (0.0, 0.0, 0.0))
+    before = (ps.get_up_dir(), ps.get_window_size(), ps.get_view_as_json())
+how = render_views(v, f, colors, sys.argv[1], title="t")
+if sys.argv[2] == "caller":
+    after = (ps.get_up_dir(), ps.get_window_size(), ps.get_view_as_json())
+    vb, va = json.loads(before[2]), json.loads(after[2])
+    same_view = vb.keys() == va.keys() and all(
+        np.allclose(vb[k], va[k], atol=1e-5) if not isinstance(vb[k], str) else vb[k] == va[k]
+        for k in vb)  # the camera's centre comes back up to float rounding
+    print(json.dumps([how, before[:2] == after[:2] and same_view]))
+else:
+    print(json.dumps([how, "polyscope" in sys.modules and ps.is_initialized()]))
+"""
+
+
+@pytest.mark.parametrize("who", ["nobody", "caller"])
+def test_rendering_leaves_the_callers_polyscope_as_it_was(tmp_path, who):
+    # render_views initialised polyscope (EGL) in the caller's process and left its up
+    # axis, window size and camera changed (a later show() then hung).
+    pytest.importorskip("polyscope")
+    ok = subprocess.run([sys.executable, "-c", "from meshlab_spectral.views import polyscope_view "
+                         "as p; print(p.available())"], capture_output=True, text=True).stdout
+    if "True" not in ok:
+        pytest.skip("no EGL for polyscope here")
+    png = tmp_path / "r.png"
+    r = subprocess.run([sys.executable, "-c", _CALLER_POLYSCOPE, str(png), who],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    how, state = json.loads(r.stdout.strip().splitlines()[-1])
+    assert how == "polyscope" and png.stat().st_size > 0
+    # nobody: polyscope was never initialised in the caller's process (drawn in a child);
+    # caller: its up axis, window size and camera are what they were.
+    assert state is (who == "caller")

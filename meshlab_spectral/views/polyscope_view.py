@@ -8,7 +8,11 @@
   recolours the mesh, "save" writes the chosen level as a ``.seg`` file.
 
 Polyscope is one global viewer per process and fixes its backend at the
-first ``init``; this module removes what it registered when it is done.
+first ``init``. So :func:`render_views_isolated` (what ``render`` uses) draws in
+a child process, leaving the caller's process without polyscope state; only
+when the caller has initialised polyscope itself does it draw there, and then
+puts back the up axis, window size and camera it found. Either way this
+module removes what it registered when it is done.
 """
 
 from __future__ import annotations
@@ -18,7 +22,8 @@ import numpy as np
 from ..meshlab import fileio
 from .figure import literal_text, write_figure
 
-__all__ = ["available", "render_views", "LevelViewer", "show", "DEFAULT_AZIMUTHS"]
+__all__ = ["available", "render_views", "render_views_isolated", "LevelViewer", "show",
+           "DEFAULT_AZIMUTHS"]
 
 #: Azimuths (degrees) of the headless views; elevation 15 degrees.
 DEFAULT_AZIMUTHS = (-60, 30, 120)
@@ -44,6 +49,8 @@ _STATE: dict = {}
 def _init(backend):
     import polyscope as ps
 
+    if "backend" not in _STATE and ps.is_initialized():
+        _STATE["backend"] = "the caller's"  # initialised by the caller: draw in it as it is
     if "backend" not in _STATE:
         ps.set_program_name("meshlab-spectral")
         ps.set_verbosity(0)
@@ -101,6 +108,69 @@ def render_views(vertices, faces, face_colors, path, azimuths=DEFAULT_AZIMUTHS, 
         ps.remove_surface_mesh(_NAME)
     image = np.concatenate(shots, axis=1)
     _write_png(image, path, title)
+
+
+#: The child process of :func:`render_views_isolated`: exit 3 when polyscope has no EGL.
+_CHILD = r"""
+import json, sys
+sys.path[:0] = json.loads(sys.argv[3])
+import numpy as np
+from meshlab_spectral.views import polyscope_view as pv
+if not pv.available():
+    sys.exit(3)
+data = np.load(sys.argv[1])
+kw = json.loads(sys.argv[2])
+pv.render_views(data["v"], data["f"], data["c"], kw.pop("path"), **kw)
+"""
+
+
+def render_views_isolated(vertices, faces, face_colors, path, azimuths=DEFAULT_AZIMUTHS, size=600,
+                          title=None, vertical="z", timeout=600.0):
+    """:func:`render_views` without changing the caller's polyscope state.
+
+    Drawn in a child process, unless polyscope is initialised in this process
+    already (by the caller): then here, with the caller's up axis, window size
+    and camera put back afterwards.
+
+    Returns
+    -------
+    bool, False when polyscope or its EGL backend is not available (nothing drawn).
+    """
+    import sys
+
+    ps = sys.modules.get("polyscope")
+    if ps is not None and ps.is_initialized():
+        up, window, view = ps.get_up_dir(), ps.get_window_size(), ps.get_view_as_json()
+        try:
+            render_views(vertices, faces, face_colors, path, azimuths, size, title, vertical)
+        finally:
+            ps.set_up_dir(up)
+            ps.set_window_size(*window)
+            ps.set_view_from_json(view)
+        return True
+    import importlib.util
+    import json
+    import os
+    import subprocess
+    import tempfile
+
+    if importlib.util.find_spec("polyscope") is None:
+        return False
+    with tempfile.TemporaryDirectory() as tmp:
+        data = os.path.join(tmp, "mesh.npz")
+        np.savez(data, v=np.asarray(vertices, np.float64), f=np.asarray(faces, np.int64),
+                 c=np.asarray(face_colors))
+        kw = {"path": os.path.abspath(path), "azimuths": [float(a) for a in azimuths],
+              "size": int(size), "title": title, "vertical": vertical}
+        r = subprocess.run([sys.executable, "-c", _CHILD, data, json.dumps(kw),
+                            json.dumps([os.path.abspath(p) for p in sys.path if p])],
+                           capture_output=True, text=True, timeout=timeout, cwd=tmp,
+                           stdin=subprocess.DEVNULL)
+    if r.returncode == 3:
+        return False
+    if r.returncode != 0:
+        raise RuntimeError(f"the polyscope renderer failed: {r.stderr.strip()[-800:]}")
+    return True
 
 
 def _write_png(image, path, title):

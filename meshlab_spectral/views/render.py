@@ -74,10 +74,10 @@ def render_views(vertices, faces, face_colors, path, views=DEFAULT_VIEWS, size=4
     if backend in ("auto", "polyscope"):
         from . import polyscope_view
 
-        if polyscope_view.available():
-            polyscope_view.render_views(vertices, faces, face_colors, path,
-                                        azimuths=[a for _, a in views], size=int(size * 150),
-                                        title=title, vertical=vertical)
+        drawn = polyscope_view.render_views_isolated(
+            vertices, faces, face_colors, path, azimuths=[a for _, a in views],
+            size=int(size * 150), title=title, vertical=vertical)
+        if drawn:
             return "polyscope"
         if backend == "polyscope":
             raise ImportError("polyscope with an EGL backend is not available")
