@@ -595,3 +595,43 @@ def test_overlapping_calls_in_two_threads_give_the_caller_its_blas_threads_back(
     for t in runs:
         t.join(60)
     assert blas() == outside
+
+
+def test_near_ties_go_to_the_cut_with_the_larger_smaller_side(monkeypatch):
+    # Within a part: two sweeps give cuts of ratio 0.95 (a side of volume 1) and 1.0 (a
+    # side of volume 2). The cheapest wins at near_tie=0; within 10 % the larger side does.
+    from types import SimpleNamespace
+
+    import meshlab_spectral.core.bisection as bisection
+    from meshlab_spectral.core import recursive
+    from meshlab_spectral.core.cheeger import SweepCut
+
+    n = 6
+    small, large = np.zeros(n, bool), np.zeros(n, bool)
+    small[4], large[[4, 5]] = True, True
+    sweeps = iter([SweepCut(small, 0.95, 0.95, (1.0, 40.0), 0.0),
+                   SweepCut(large, 1.0, 2.0, (2.0, 39.0), 0.0)] * 2)
+    monkeypatch.setattr(bisection, "cheeger_sweep", lambda *a, **k: next(sweeps))
+    a = sp.csr_matrix(np.ones((n, n)) - np.eye(n))
+    picked = [bisection.best_cut(a, n_vectors=3, multi_sweep=True, near_tie=t, solver="dense")[0]
+              for t in (0.0, 0.1)]
+    assert np.array_equal(picked[0], small) and np.array_equal(picked[1], large)
+
+    # Between parts: leaf 1's cut (ratio 0.95) cuts off 1 of its area, leaf 2's (ratio 1.0)
+    # 3 of it: leaf 2 goes first only with near_tie, and never for a ratio 20 % higher.
+    def front(near_tie, ratio2):
+        mask1, mask2 = np.array([True, False, False]), np.array([True, True, True, False])
+        cands = {1: SimpleNamespace(mask=mask1, ratio=0.95, kind="cut", score=0.1),
+                 2: SimpleNamespace(mask=mask2, ratio=ratio2, kind="cut", score=0.1)}
+        nodes = {1: SimpleNamespace(faces=np.array([0, 1, 2])),
+                 2: SimpleNamespace(faces=np.array([3, 4, 5, 6]))}
+        return SimpleNamespace(candidate=cands.get, disconnected=lambda leaf: False,
+                               area=np.array([1.0, 5, 5, 1, 1, 1, 5]),
+                               hierarchy=SimpleNamespace(nodes=nodes),
+                               rule=SimpleNamespace(near_tie=near_tie))
+
+    for near_tie, ratio2, first in ((0.0, 1.0, 1), (0.1, 1.0, 2), (0.1, 1.2, 1)):
+        order = [1, 2]
+        if near_tie:
+            recursive._tied_leaf_first(front(near_tie, ratio2), order, None, 0.2, False)
+        assert order[0] == first, (near_tie, ratio2)

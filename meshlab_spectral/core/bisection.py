@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import connected_components
 
-from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight
+from .cheeger import cheeger_ratio, cheeger_sweep, component_sweep, cut_weight
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
 from .reprs import ShortRepr
 
@@ -68,6 +68,8 @@ class CutRule:
     min_size: float = 1
     forced_score: float = np.inf
     forced_balance: float | None = None
+    components: bool = False
+    near_tie: float = 0.0
 
     def candidate(self, sub, area, volume, size, mass, initial, timer):
         """The candidate cut of one connected leaf.
@@ -90,7 +92,8 @@ class CutRule:
             area=area, min_side=min_side, multi_sweep=self.multi_sweep, initial=initial,
             normalize=self.normalize, balance=self.balance,
             forced_ratio=self.forced_score / np.sqrt(leaf_size),
-            forced_balance=self.forced_balance, mass=mass)
+            forced_balance=self.forced_balance, mass=mass, components=self.components,
+            near_tie=self.near_tie)
         timer[0] += time.perf_counter() - t_wall
         timer[1] += time.process_time() - t_cpu
         small = min(size[mask].sum(), size[~mask].sum())
@@ -131,9 +134,11 @@ def _largest_piece_rule(adj, mask, area):
             # The other side changed: recount before moving its pieces.
             break
 
+
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
              min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
-             forced_ratio=np.inf, forced_balance=None, mass=None):
+             forced_ratio=np.inf, forced_balance=None, mass=None, components=False,
+             near_tie=0.0):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -156,6 +161,14 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
     forced_balance : float, optional, the exponent of such forced cuts.
     mass : (n,) float array, optional, the embedding's mass matrix (weighted
         degree by default; see :func:`~meshlab_spectral.core.spectral.spectral_embedding`).
+    components : bool
+        Also score the connected pieces of every threshold set
+        (:func:`~meshlab_spectral.core.cheeger.component_sweep`): one leg of a
+        symmetric pair, where a threshold set holds both.
+    near_tie : float >= 0
+        Cuts whose ratio is within this fraction of the lowest count as tied;
+        of those, the one with the largest smaller side wins (a leg rather than a
+        hoof when the two cost about the same). 0: the lowest ratio.
 
     Returns
     -------
@@ -179,12 +192,20 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         columns = [y]
 
     def sweep_columns(p):
-        best = None
+        found = []
         for y in columns:
-            sweep = cheeger_sweep(adjacency, y, volume=volume, min_side=min_side, balance=p)
-            if best is None or sweep.ratio < best[0].ratio:
-                best = (sweep, y)
-        return best
+            found.append((cheeger_sweep(adjacency, y, volume=volume, min_side=min_side,
+                                        balance=p), y))
+            if components:
+                pieces = component_sweep(adjacency, y, volume=volume, min_side=min_side,
+                                         balance=p)
+                if pieces is not None:
+                    found.append((pieces, y))
+        lowest = min(found, key=lambda c: c[0].ratio)  # the first of equal ratios
+        if near_tie and np.isfinite(lowest[0].ratio):
+            tied = [c for c in found if c[0].ratio <= lowest[0].ratio * (1 + near_tie)]
+            return max(tied, key=lambda c: (min(c[0].volume), -c[0].ratio))
+        return lowest
 
     sweep, y = sweep_columns(balance)
     forced = forced_balance is not None and sweep.ratio > forced_ratio

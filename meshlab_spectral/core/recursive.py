@@ -152,8 +152,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         forced_balance: float | None = None, size: ArrayLike | None = None,
                         min_size: float | None = None, mass: ArrayLike | None = None,
                         lengths: SparseMatrix | None = None, explore: float = 1.0,
-                        one_hierarchy: bool = False,
-                        stop_rule: str = "skip") -> Hierarchy:
+                        one_hierarchy: bool = False, stop_rule: str = "skip",
+                        components: bool = False, near_tie: float = 0.0) -> Hierarchy:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -202,6 +202,9 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     lengths : (n, n) sparse matrix, optional, the geometric length of each link
         (same pattern as ``adjacency``): every split then records its length and
         crease strength.
+    components, near_tie : see :func:`~.bisection.best_cut`; ``near_tie`` also orders
+        the leaves (``split_order="cheeger"``): of the cuts within ``near_tie`` of the
+        cheapest, the one with the largest smaller side goes first.
 
     Returns
     -------
@@ -220,7 +223,7 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                    min_size=min_faces if min_size is None else min_size,
                    forced_score=forced_score,
                    forced_balance=forced_balance if n_segments is not None or one_hierarchy
-                   else None)
+                   else None, components=components, near_tie=near_tie)
     vol = node_volume(a, volume) if volume is not None else None
     front = Frontier(a, area, vol, nf, rule, warm_start,
                      size=None if size is None else np.asarray(size, np.float64),
@@ -321,6 +324,8 @@ def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", for
         return ((c.kind == "forced") if forced_last else False, c.ratio, leaf)
 
     order = sorted(front.leaves, key=priority)
+    if front.rule.near_tie and split_order == "cheeger":
+        _tied_leaf_first(front, order, n_segments, max_score, forced_last)
     for leaf in [x for x in order if front.disconnected(x)] + order:
         c = front.candidate(leaf)
         if c.mask is None:
@@ -339,3 +344,31 @@ def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", for
             front.use_fallback(leaf)
             return leaf
     return None
+
+
+def _tied_leaf_first(front, order, n_segments, max_score, forced_last):
+    """Near-ties between leaves (``near_tie``): of the cuts that may be made next whose
+    ratio is within ``near_tie`` of the lowest, the one with the largest smaller side (by
+    area) goes first in ``order`` (in place), so the order of two cuts of about the same
+    cost does not follow a triangulation's noise but which part is larger."""
+    def may_go(leaf):
+        c = front.candidate(leaf)
+        natural = n_segments is not None or c.kind != "cut" or c.score <= max_score
+        return c.mask is not None and not front.disconnected(leaf) and natural \
+            and not (forced_last and c.kind == "forced")
+
+    ready = [leaf for leaf in order if may_go(leaf)]
+    if len(ready) < 2:
+        return
+    lowest = min(front.candidate(leaf).ratio for leaf in ready)
+    tied = [leaf for leaf in ready
+            if front.candidate(leaf).ratio <= lowest * (1 + front.rule.near_tie)]
+
+    def smaller_side(leaf):
+        area = front.area[front.hierarchy.nodes[leaf].faces]
+        mask = front.candidate(leaf).mask
+        return min(area[mask].sum(), area[~mask].sum())
+
+    pick = max(tied, key=smaller_side)  # the first of equal sides: the lower ratio
+    order.remove(pick)
+    order.insert(0, pick)
