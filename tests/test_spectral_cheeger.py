@@ -182,3 +182,36 @@ def test_component_sweep_cuts_off_one_of_two_twin_appendages():
     assert set(np.flatnonzero(~plain.mask)) == {4, 5, 6, 7}
     assert set(np.flatnonzero(pieces.mask)) in ({4, 5}, {6, 7})
     assert pieces.ratio < plain.ratio
+
+
+def test_sweep_directions_are_fixed_unit_vectors_that_cover_the_embedding():
+    from meshlab_spectral.core.bisection import sweep_directions
+
+    d = sweep_directions(24, 3)
+    assert d.shape == (24, 3) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    assert np.array_equal(d, sweep_directions(24, 3))  # the same on every call
+    # Directions cover the sphere: every axis has a direction within 45 degrees.
+    for axis in np.eye(3):
+        assert np.max(np.abs(d @ axis)) > np.cos(np.radians(45))
+
+
+def test_a_direction_between_two_turned_eigenvectors_finds_the_cut_neither_axis_gives():
+    # Two columns that mix two appendages (as eigenvectors of nearly equal eigenvalues
+    # do): nodes 4-5 and 6-7 hang off a clique; column 1 is high on both appendages,
+    # column 2 tells them apart but orders the clique's nodes among them. Along the axes
+    # the best cut takes both or a mixture; a direction in between puts one appendage
+    # alone at the top.
+    from meshlab_spectral.core.bisection import sweep_directions
+
+    edges = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (0, 4), (4, 5), (0, 6), (6, 7)]
+    a = sp.coo_matrix((np.ones(len(edges)), tuple(np.array(edges).T)), shape=(8, 8)).tocsr()
+    a = (a + a.T).tocsr()
+    c1 = np.array([-1, -1, -1, -1, 1, 2, 1, 2.0])
+    c2 = np.array([-0.5, -0.4, 0.4, 0.5, 0.3, 0.3, -0.3, -0.3])
+    emb = np.stack([c1, c2], axis=1)
+    axes = [cheeger_sweep(a, emb[:, j], balance=0.5).ratio for j in range(2)]
+    turned = [cheeger_sweep(a, emb @ u, balance=0.5) for u in sweep_directions(24, 2)]
+    best = min(turned, key=lambda s: s.ratio)
+    assert best.ratio < min(axes)
+    side = best.mask if best.mask.sum() <= 4 else ~best.mask
+    assert set(np.flatnonzero(side)) in ({4, 5}, {6, 7})

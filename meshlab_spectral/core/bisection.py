@@ -70,6 +70,7 @@ class CutRule:
     forced_balance: float | None = None
     components: bool = False
     near_tie: float = 0.0
+    directions: int = 0
 
     def candidate(self, sub, area, volume, size, mass, initial, timer):
         """The candidate cut of one connected leaf.
@@ -93,7 +94,7 @@ class CutRule:
             normalize=self.normalize, balance=self.balance,
             forced_ratio=self.forced_score / np.sqrt(leaf_size),
             forced_balance=self.forced_balance, mass=mass, components=self.components,
-            near_tie=self.near_tie)
+            near_tie=self.near_tie, directions=self.directions)
         timer[0] += time.perf_counter() - t_wall
         timer[1] += time.process_time() - t_cpu
         small = min(size[mask].sum(), size[~mask].sum())
@@ -135,10 +136,16 @@ def _largest_piece_rule(adj, mask, area):
             break
 
 
+def sweep_directions(count, dim):
+    """``(count, dim)``: unit vectors, the same on every call (seeded)."""
+    d = np.random.default_rng(12345).normal(size=(count, dim))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
              min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
              forced_ratio=np.inf, forced_balance=None, mass=None, components=False,
-             near_tie=0.0):
+             near_tie=0.0, directions=0):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -169,6 +176,12 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         Cuts whose ratio is within this fraction of the lowest count as tied;
         of those, the one with the largest smaller side wins (a leg rather than a
         hoof when the two cost about the same). 0: the lowest ratio.
+    directions : int >= 0
+        With ``multi_sweep``, also sweep along this many fixed directions of the
+        embedding (unit combinations of its non-constant columns, the same for
+        every part). Eigenvectors of nearly equal eigenvalues turn freely within
+        their span when the mesh changes a little; the best cut over many
+        directions of the span does not depend on how they turned.
 
     Returns
     -------
@@ -186,6 +199,8 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
                                         initial=initial, mass=mass)
         emb = normalize_rows(vecs) if normalize else vecs
         columns = [emb[:, j] for j in range(1, emb.shape[1])]
+        if directions and emb.shape[1] > 2:
+            columns += [emb[:, 1:] @ u for u in sweep_directions(directions, emb.shape[1] - 1)]
     else:
         y, _, _ = fiedler_vector(adjacency, n_vectors, solver=solver, seed=seed,
                                  initial=initial, normalize=normalize, mass=mass)

@@ -153,7 +153,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         min_size: float | None = None, mass: ArrayLike | None = None,
                         lengths: SparseMatrix | None = None, explore: float = 1.0,
                         one_hierarchy: bool = False, stop_rule: str = "skip",
-                        components: bool = False, near_tie: float = 0.0) -> Hierarchy:
+                        components: bool = False, near_tie: float = 0.0,
+                        directions: int = 0) -> Hierarchy:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -202,9 +203,9 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     lengths : (n, n) sparse matrix, optional, the geometric length of each link
         (same pattern as ``adjacency``): every split then records its length and
         crease strength.
-    components, near_tie : see :func:`~.bisection.best_cut`; ``near_tie`` also orders
-        the leaves (``split_order="cheeger"``): of the cuts within ``near_tie`` of the
-        cheapest, the one with the largest smaller side goes first.
+    components, near_tie, directions : see :func:`~.bisection.best_cut`; ``near_tie``
+        also orders the leaves (``split_order="cheeger"``): of the cuts within
+        ``near_tie`` of the cheapest, the one with the largest smaller side goes first.
 
     Returns
     -------
@@ -223,7 +224,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                    min_size=min_faces if min_size is None else min_size,
                    forced_score=forced_score,
                    forced_balance=forced_balance if n_segments is not None or one_hierarchy
-                   else None, components=components, near_tie=near_tie)
+                   else None, components=components, near_tie=near_tie,
+                   directions=directions)
     vol = node_volume(a, volume) if volume is not None else None
     front = Frontier(a, area, vol, nf, rule, warm_start,
                      size=None if size is None else np.asarray(size, np.float64),

@@ -320,7 +320,8 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         min_size=min_area * total_area / cell if by_area else None,
         mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
         stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]),
-        components=bool(params["components"]), near_tie=float(params["near_tie"]))
+        components=bool(params["components"]), near_tie=float(params["near_tie"]),
+        directions=int(params["directions"]))
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
