@@ -106,7 +106,7 @@ def main():
               "cpu_count": os.cpu_count()}
     with tempfile.TemporaryDirectory() as tmp:
         # Per-call overhead.
-        from meshlab_spectral.core import synthetic
+        from meshlab_spectral.testing import synthetic
         import pymeshlab
 
         v, f = synthetic.uv_sphere(1.0, 5, 10)  # 100 faces

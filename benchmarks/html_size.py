@@ -22,7 +22,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from meshlab_spectral.core import synthetic  # noqa: E402
+from meshlab_spectral.testing import synthetic  # noqa: E402
 from meshlab_spectral.views import html  # noqa: E402
 
 

@@ -56,7 +56,7 @@ def make_psb_meshes(psb, model, sizes, folder):
 def make_tori(sizes, folder):
     import pymeshlab
 
-    from meshlab_spectral.core.synthetic import torus
+    from meshlab_spectral.testing.synthetic import torus
 
     out = {}
     for size in sizes:

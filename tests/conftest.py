@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 
 DATA = os.path.join(os.path.dirname(__file__), "..", "meshlab_spectral", "data")
 

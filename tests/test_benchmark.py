@@ -8,7 +8,7 @@ import numpy as np
 import pymeshlab
 import pytest
 
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.evaluation import benchmark
 from meshlab_spectral.cli import main
 from meshlab_spectral.isolation.pool import run_tasks

@@ -5,7 +5,7 @@ from scipy.sparse.csgraph import connected_components
 
 import meshlab_spectral as mls
 from meshlab_spectral.core import dual_graph as dg
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.core.cheeger import cheeger_ratio
 from meshlab_spectral.core.coarsen import coarsen_graph, row_argmax
 from meshlab_spectral.evaluation import rand_index_error

@@ -3,7 +3,7 @@ import pytest
 
 from meshlab_spectral.core import dual_graph as dg
 from meshlab_spectral.core import weights as wt
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 
 
 def brute_adjacency(faces):

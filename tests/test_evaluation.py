@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from meshlab_spectral.evaluation import metrics as ev
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 
 
 def brute_ri_error(a, b):

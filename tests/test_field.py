@@ -17,7 +17,7 @@ import numpy as np
 import pymeshlab
 import pytest
 
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 
 CLI = shutil.which("meshlab-spectral", path=os.path.dirname(sys.executable)) or "meshlab-spectral"
 

@@ -197,7 +197,7 @@ def test_the_meshset_method_is_there_whichever_is_imported_first():
 
 
 #: Floors of the package, lowest first: a module imports only its own floor and lower ones.
-FLOORS = {"errors": 0, "_types": 0, "isolation": 0, "core": 1, "meshlab": 2, "runs": 3,
+FLOORS = {"errors": 0, "_types": 0, "isolation": 0, "testing": 0, "core": 1, "meshlab": 2, "runs": 3,
           "views": 3, "evaluation": 3, "cli": 4, "__main__": 5}
 
 

@@ -149,7 +149,7 @@ def test_the_result_keeps_the_inputs_up_axis(tmp_path):
     plyfile = pytest.importorskip("plyfile")
     import pymeshlab
 
-    from meshlab_spectral.core import synthetic
+    from meshlab_spectral.testing import synthetic
     from meshlab_spectral.meshlab.meshfile import up_axis_for
     from meshlab_spectral.runs.batch import run_batch
 

@@ -15,7 +15,7 @@ import pytest
 
 import meshlab_spectral
 from meshlab_spectral import MeshError
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.meshlab.io import load_mesh_file
 from meshlab_spectral.meshlab.meshfile import scan_mesh_file
 

@@ -9,7 +9,7 @@ import meshlab_spectral as mls
 from meshlab_spectral import ScriptError
 from meshlab_spectral.meshlab import mlx
 from meshlab_spectral.cli import main
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.meshlab.filter import palette
 
 from conftest import hue_matches

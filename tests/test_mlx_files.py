@@ -65,7 +65,7 @@ def test_segment_layers_go_into_the_checked_folder_when_it_is_swapped_for_a_link
                                                                                  monkeypatch):
     # The layers' paths are checked once; replacing OUT's folder by a link after the first
     # layer used to send the others through the link (9 of 12 elsewhere, exit 0).
-    from meshlab_spectral.core import synthetic
+    from meshlab_spectral.testing import synthetic
 
     work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
     work.mkdir()

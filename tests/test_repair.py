@@ -4,7 +4,7 @@ flips and seams the tests make themselves (no pymeshlab)."""
 import numpy as np
 import pytest
 
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.core.dual_graph import face_adjacency, face_normals
 from meshlab_spectral.core.repair import prepare_mesh
 

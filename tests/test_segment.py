@@ -5,7 +5,7 @@ import scipy.sparse as sp
 
 import meshlab_spectral as ms_
 from meshlab_spectral import MeshError, ParameterError
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.meshlab.curvature import principal_curvatures
 from meshlab_spectral.meshlab.filter import segment_meshset
 

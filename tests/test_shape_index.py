@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from meshlab_spectral.core import shape_index as shp
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.meshlab.curvature import principal_curvatures
 
 

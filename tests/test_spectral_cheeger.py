@@ -6,7 +6,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from meshlab_spectral.core import dual_graph as dg
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.core.cheeger import cheeger_ratio, cheeger_sweep
 from meshlab_spectral.core.spectral import fiedler_vector, normalize_rows, spectral_embedding
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from meshlab_spectral.core import synthetic
+from meshlab_spectral.testing import synthetic
 from meshlab_spectral.core.coarsen import coarsen_graph
 from meshlab_spectral.core.dual_graph import dihedral_angles, face_adjacency
 from meshlab_spectral.core.shape_index import face_areas, shape_index
@@ -172,7 +172,8 @@ def test_area_model_scores_are_in_the_face_count_models_units():
 
 
 def test_concavity_reads_the_more_concave_of_the_edge_angle_and_the_bend():
-    from meshlab_spectral.core.dual_graph import edge_weights, face_adjacency
+    from meshlab_spectral.core.dual_graph import face_adjacency
+    from meshlab_spectral.core.weights import edge_weights
 
     # Two triangles folded along their shared edge: convex by 0.2 rad.
     h = np.tan(0.1)

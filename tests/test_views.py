@@ -32,7 +32,7 @@ def chain_mesh(tmp_path_factory):
     """Three balls in a row along z: every part visible from the side."""
     import pymeshlab
 
-    from meshlab_spectral.core import synthetic
+    from meshlab_spectral.testing import synthetic
 
     v, f, _ = synthetic.sphere_chain(3, n_rings=90, n_around=36)
     path = tmp_path_factory.mktemp("views") / "chain.ply"

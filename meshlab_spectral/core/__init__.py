@@ -8,8 +8,8 @@ shape index, curvedness, flatness), :mod:`.dual_graph` (face adjacency and links
 cuts as data), :mod:`.recursive` (recursive 2-way cuts), helped by
 :mod:`.coarsen` and :mod:`.refine`; :mod:`.segmentation` chains them
 (:func:`segment`), :mod:`.presets` names the parameter sets,
-:mod:`.mesh_checks` validates arrays and :mod:`.synthetic` makes analytic test
-meshes. Modules here may import numpy, scipy, the standard library, each other
-and :mod:`meshlab_spectral.errors`; never pymeshlab or another room of the
-package (a test enforces it).
+:mod:`.mesh_checks` validates arrays (analytic test meshes are in
+:mod:`meshlab_spectral.testing`). Modules here may import numpy, scipy, the
+standard library, each other and :mod:`meshlab_spectral.errors`; never pymeshlab
+or another room of the package (a test enforces it).
 """
