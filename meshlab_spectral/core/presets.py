@@ -158,6 +158,16 @@ _PRESETS["default"] = dict(
     # linked (docs/real-meshes.md); no development model has any.
     link_components=True,
     explore=2.0,
+    # The cut ranking (docs/method.md "Presets"): 24 fixed directions of the embedding
+    # besides its eigenvectors, and cuts within 10 % of the cheapest tied in favour of
+    # the larger smaller side. Chosen on the tuning half by the mean 1-RI over the
+    # originals and their four re-triangulations (0.114 without them and with
+    # near_tie alone, 0.112 with both); on all 190 models the mean goes from 0.112 to
+    # 0.107, the originals from 0.102 to 0.101 and the locally refined copies from
+    # 0.128 to 0.114 (benchmarks/results/retriangulation_default, _default_0.2).
+    # Measured worse: the 22 unevenly meshed originals, 0.136 to 0.162.
+    directions=24,
+    near_tie=0.1,
 )
 
 #: CAD-like parts (planes and smooth patches meeting at sharp edges, e.g. the
@@ -174,9 +184,10 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: curvature over 2 % of sqrt(area) from the dihedral angles, concave creases
 #: also read over 0.6 %, parts weighed by area with equal-area aggregates, and
 #: one hierarchy (-k K is level K of the automatic run). Measured on the 190
-#: development models: far steadier than the default where one region is
-#: refined (local copies: 15 % of models change parts, default 34 %), worse on
-#: the originals (0.107 vs 0.102 at target k, 0.143 vs 0.119 automatic).
+#: development models at the target k: the best mean over the originals and
+#: their four re-triangulations (0.104, default 0.107) and far steadier where one
+#: region is refined (local copies: 15 % of models change parts, default 29 %),
+#: worse on the originals (0.105 vs 0.101); automatic mode 0.143 vs 0.119.
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
                            volume="area", one_hierarchy=True, forced_score=0.2)
 
