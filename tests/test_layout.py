@@ -117,7 +117,8 @@ def test_the_package_says_it_is_typed():
     import importlib.resources
 
     assert importlib.resources.files("meshlab_spectral").joinpath("py.typed").is_file()
-    toml = open(os.path.join(PKG, "..", "pyproject.toml")).read()
+    # The project file of the checkout these tests belong to (PKG may be an installed wheel).
+    toml = open(os.path.join(os.path.dirname(__file__), "..", "pyproject.toml")).read()
     assert '"py.typed"' in toml
 
 

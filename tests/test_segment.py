@@ -633,5 +633,5 @@ def test_near_ties_go_to_the_cut_with_the_larger_smaller_side(monkeypatch):
     for near_tie, ratio2, first in ((0.0, 1.0, 1), (0.1, 1.0, 2), (0.1, 1.2, 1)):
         order = [1, 2]
         if near_tie:
-            recursive._tied_leaf_first(front(near_tie, ratio2), order, None, 0.2, False)
+            recursive._tied_leaf_first(front(near_tie, ratio2), order, False)
         assert order[0] == first, (near_tie, ratio2)

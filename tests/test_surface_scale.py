@@ -164,8 +164,11 @@ def test_area_model_scores_are_in_the_face_count_models_units():
 
     v, f, _ = synthetic.torus(3.0, 1.0, 120, 40)
     z = np.zeros(len(v))
+    # The same cut ranking in both (the ranking options can pick another second cut of
+    # a torus, whose cuts all cost about the same): the units are what is compared.
     scores = {vol: [s.score for s in segment(v, f, z, z, 3, volume=vol, curvature_scale=0.02,
-                                              coarsen=0, refine_rounds=0).hierarchy.splits]
+                                              coarsen=0, refine_rounds=0, directions=0,
+                                              near_tie=0.0).hierarchy.splits]
               for vol in ("degree", "area")}
     for a, d in zip(scores["area"], scores["degree"]):
         assert 0.75 < a / d < 1.25, scores

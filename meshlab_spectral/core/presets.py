@@ -178,7 +178,11 @@ _PRESETS["default"] = dict(
 #: organic meshes (the cow's longest line is 0.8 radii, the fandisk's network
 #: 35). Not the default: on the benchmark's mechanical parts people do not cut
 #: along every feature line (docs/real-meshes.md).
-_PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01, sharp_line=2.0)
+#: It keeps the cut ranking of 0.2 (directions=0, near_tie=0): with the new ranking
+#: the automatic mode cuts a 1 x 2 x 3 box meshed 9 x 9 per side into 8 parts
+#: instead of its six sides (tests/test_segment.py).
+_PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01, sharp_line=2.0,
+                       directions=0, near_tie=0.0)
 
 #: Every signal at a fixed surface scale (docs/results.md "Parts that follow the shape"):
 #: curvature over 2 % of sqrt(area) from the dihedral angles, concave creases
@@ -187,7 +191,7 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: development models at the target k: the best mean over the originals and
 #: their four re-triangulations (0.104, default 0.107) and far steadier where one
 #: region is refined (local copies: 15 % of models change parts, default 29 %),
-#: worse on the originals (0.105 vs 0.101); automatic mode 0.143 vs 0.119.
+#: worse on the originals (0.105 vs 0.101); automatic mode 0.143 vs 0.118.
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
                            volume="area", one_hierarchy=True, forced_score=0.2)
 

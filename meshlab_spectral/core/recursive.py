@@ -327,7 +327,7 @@ def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", for
 
     order = sorted(front.leaves, key=priority)
     if front.rule.near_tie and split_order == "cheeger":
-        _tied_leaf_first(front, order, n_segments, max_score, forced_last)
+        _tied_leaf_first(front, order, forced_last)
     for leaf in [x for x in order if front.disconnected(x)] + order:
         c = front.candidate(leaf)
         if c.mask is None:
@@ -348,15 +348,17 @@ def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", for
     return None
 
 
-def _tied_leaf_first(front, order, n_segments, max_score, forced_last):
+def _tied_leaf_first(front, order, forced_last):
     """Near-ties between leaves (``near_tie``): of the cuts that may be made next whose
     ratio is within ``near_tie`` of the lowest, the one with the largest smaller side (by
     area) goes first in ``order`` (in place), so the order of two cuts of about the same
     cost does not follow a triangulation's noise but which part is larger."""
+    # Every leaf with a cut may take part, natural or not: the automatic mode then stops
+    # where a deep run (any threshold) would cross its threshold, so an automatic result
+    # stays a prefix of the deep hierarchy (benchmarks/auto_rules.py relies on it).
     def may_go(leaf):
         c = front.candidate(leaf)
-        natural = n_segments is not None or c.kind != "cut" or c.score <= max_score
-        return c.mask is not None and not front.disconnected(leaf) and natural \
+        return c.mask is not None and not front.disconnected(leaf) \
             and not (forced_last and c.kind == "forced")
 
     ready = [leaf for leaf in order if may_go(leaf)]
