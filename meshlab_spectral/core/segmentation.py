@@ -73,16 +73,26 @@ class Segmentation(ShortRepr):
         return self.hierarchy.max_segments
 
     def labels_at(self, n_segments: int) -> Labels:
-        """Labels with exactly ``n_segments`` parts, read off the hierarchy (no recomputation).
+        """Read the labels with exactly ``n_segments`` parts off the hierarchy (no recomputation).
 
         Any count from 1 to :attr:`n_levels`: coarser than the result by undoing
         the last splits, finer (automatic runs record a few levels beyond where
         they stopped) by doing the next ones. The same boundary clean-up as for
         ``labels`` is applied; it never removes a part.
 
+        Parameters
+        ----------
+        n_segments : int
+            From 1 to :attr:`n_levels`.
+
         Returns
         -------
-        (n_faces,) int64 array, one label per input face.
+        (n_faces,) int64 array
+            One label per input face, numbered in order of each part's first face.
+
+        See Also
+        --------
+        labels_at_score : Labels at a threshold on the cut scores instead of a count.
 
         Examples
         --------
@@ -183,17 +193,23 @@ def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
     Parameters
     ----------
     vertices : (n_vertices, 3) float array
+        Vertex positions, any unit.
     faces : (n_faces, 3) int array
+        Triangles as vertex indices.
     k1, k2 : (n_vertices,) float arrays
         Principal curvatures per input vertex, in any order (sorted here),
         with pymeshlab's sign convention (positive mean curvature on a convex
         sphere with outward normals).
     n_segments : int, optional
         Number of segments; ``None`` lets the stopping rule decide.
-    preset : str, see :data:`meshlab_spectral.core.presets.PRESETS`.
-    seed : int, seed of every random start vector.
-    name : str, the mesh's name in error messages.
-    progress : callable(n_done, n_total), optional.
+    preset : str
+        A key of :data:`meshlab_spectral.core.presets.PRESETS`.
+    seed : int
+        Seed of every random start vector.
+    name : str
+        The mesh's name in error messages.
+    progress : callable, optional
+        ``progress(n_done, n_total)`` as parts are made.
     prepared : PreparedMesh, optional
         :func:`~.repair.prepare_mesh` of these very arrays (verified), so a
         caller that prepared the mesh first does not pay for it twice.
@@ -206,11 +222,19 @@ def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
     repair : bool
         False refuses a mesh with defects (a MeshError listing them) instead
         of handling them.
-    **options : overrides of the preset's values (see ``OPTION_DOCS``).
+    **options
+        Overrides of the preset's values (see ``OPTION_DOCS``).
 
     Returns
     -------
     Segmentation
+        Labels per input face, the hierarchy they were read from, the shape index
+        and curvedness per face, timings and notes.
+
+    See Also
+    --------
+    meshlab_spectral.segment_meshset : The same on a pymeshlab MeshSet or a file.
+    meshlab_spectral.apply : Segment a MeshSet's current mesh and write the result into it.
 
     Examples
     --------

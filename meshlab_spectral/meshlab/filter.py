@@ -88,21 +88,38 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     Parameters
     ----------
     source : pymeshlab.MeshSet, pymeshlab.Mesh or path
-    n_segments : int or None (automatic stopping)
+        What to segment: a MeshSet's current mesh, a Mesh, or a mesh file.
+    n_segments : int, optional
+        Number of parts; None lets the automatic stopping rule decide.
     preset : str
-    curvature_method : str, one of :data:`CURVATURE_METHODS` or a short name.
-    repair : bool, False refuses a mesh with defects instead (strict mode).
+        A key of :data:`meshlab_spectral.PRESETS`.
+    curvature_method : str
+        One of :data:`CURVATURE_METHODS` or a short name.
+    repair : bool
+        False refuses a mesh with defects instead (strict mode).
     seed : int
-    progress : callable(n_done, n_total), optional.
-    face_groups : (n_faces,) int array, optional; faces that share a label (the
-        triangles of one input polygon, :attr:`LoadedMesh.face_of_triangle`).
-    name : str, the mesh's name in messages (default: its file name or label).
-    threads : int or None, BLAS threads during the call (see :func:`segment`).
-    **options : preset overrides.
+        Seed of every random start vector.
+    progress : callable, optional
+        ``progress(n_done, n_total)`` as parts are made.
+    face_groups : (n_faces,) int array, optional
+        Faces that share a label (the triangles of one input polygon,
+        :attr:`LoadedMesh.face_of_triangle`).
+    name : str, optional
+        The mesh's name in messages (default: its file name or label).
+    threads : int or None
+        BLAS threads during the call (see :func:`segment`).
+    **options
+        Overrides of the preset's values.
 
     Returns
     -------
-    Segmentation, with ``timings["curvature"]`` added.
+    Segmentation
+        As :func:`~meshlab_spectral.segment` gives it, with ``timings["curvature"]`` added.
+
+    See Also
+    --------
+    apply : Segment and write the result into the MeshSet.
+    meshlab_spectral.segment : The numerical core on arrays.
 
     Examples
     --------
@@ -257,20 +274,46 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
 
     Parameters
     ----------
-    ms : pymeshlab.MeshSet, not empty.
-    n_segments, preset, curvature_method, repair, seed, progress, face_groups, name, threads,
-    **options : see :func:`segment_meshset`.
-    attribute : str, base name of the custom attributes.
-    color, quality : bool, what to write besides the custom attributes.
+    ms : pymeshlab.MeshSet
+        Not empty; its current mesh is segmented and written to.
+    n_segments : int, optional
+        Number of parts; None lets the automatic stopping rule decide.
+    preset : str
+        A key of :data:`meshlab_spectral.PRESETS`.
+    attribute : str
+        Base name of the custom attributes.
+    color, quality : bool
+        What to write besides the custom attributes.
     split_layers : bool
         Also add each segment as a new layer (label ``"{mesh label}_seg{i}"``)
         holding its faces with everything MeshLab keeps per vertex, wedge and
         face (textures and texture coordinates, colours, normals, the face
         quality and colour just written); custom attributes stay on the source.
+    curvature_method : str
+        As in :func:`segment_meshset`.
+    repair : bool
+        As in :func:`segment_meshset`.
+    seed : int
+        As in :func:`segment_meshset`.
+    progress : callable, optional
+        As in :func:`segment_meshset`.
+    face_groups : (n_faces,) int array, optional
+        As in :func:`segment_meshset`.
+    name : str, optional
+        As in :func:`segment_meshset`.
+    threads : int or None
+        As in :func:`segment_meshset`.
+    **options
+        Overrides of the preset's values.
 
     Returns
     -------
     ApplyResult
+        The segmentation, the names of the attributes written, the mesh and layer ids.
+
+    See Also
+    --------
+    segment_meshset : The same without writing anything.
 
     Examples
     --------
