@@ -292,17 +292,15 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
     curvature_method : str
         As in :func:`segment_meshset`.
     repair : bool
-        As in :func:`segment_meshset`.
+        Strict mode when False.
     seed : int
-        As in :func:`segment_meshset`.
-    progress : callable, optional
-        As in :func:`segment_meshset`.
-    face_groups : (n_faces,) int array, optional
-        As in :func:`segment_meshset`.
+        Seed of every random start vector.
+    progress, face_groups : optional
+        Progress callback; faces that share a label.
     name : str, optional
-        As in :func:`segment_meshset`.
+        The mesh's name in messages.
     threads : int or None
-        As in :func:`segment_meshset`.
+        BLAS threads during the call.
     **options
         Overrides of the preset's values.
 
@@ -317,9 +315,6 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
 
     Examples
     --------
-    The segment id becomes the face quality and a custom attribute, so later
-    MeshLab filters can select by it:
-
     >>> import numpy as np, pymeshlab, meshlab_spectral
     >>> ms = pymeshlab.MeshSet()
     >>> ms.create_torus(hsubdiv=48, vsubdiv=24)
@@ -328,8 +323,8 @@ def apply(ms: pymeshlab.MeshSet, n_segments: int | None = None, preset: str = DE
     'segment'
     >>> np.unique(ms.current_mesh().face_scalar_array()).tolist()
     [0.0, 1.0, 2.0]
-    >>> np.array_equal(ms.current_mesh().face_custom_scalar_attribute_array("segment"),
-    ...                result.segmentation.labels)
+    >>> segment_ids = ms.current_mesh().face_custom_scalar_attribute_array("segment")
+    >>> np.array_equal(segment_ids, result.segmentation.labels)
     True
     """
     pm = _pymeshlab()
