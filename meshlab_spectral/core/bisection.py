@@ -20,6 +20,7 @@ from .reprs import ShortRepr
 
 __all__ = ["Candidate", "CutRule", "best_cut"]
 
+
 @dataclass(repr=False)
 class Candidate(ShortRepr):
     """The cut a leaf would get if it were split next.
@@ -47,7 +48,9 @@ class Candidate(ShortRepr):
     length: float = float("nan")
     crease: float = float("nan")
 
+
 NO_CUT = Candidate(None, np.inf, np.inf, 0.0, "none")
+
 
 @dataclass
 class CutRule:
@@ -103,6 +106,7 @@ class CutRule:
             fallback, mask = mask, None
         return Candidate(mask, ratio, ratio * np.sqrt(leaf_size), cut,
                          "forced" if forced else "cut", y, fallback)
+
 
 def _largest_piece_rule(adj, mask, area):
     """Move every piece of a side but its largest to the other side.

@@ -28,6 +28,7 @@ __all__ = ["FaceAdjacency", "FaceLinks", "manifold_links", "face_links", "face_a
 
 HYPERBOLIC_BAND = (0.25, 0.5)
 
+
 @dataclass(frozen=True, repr=False)
 class FaceAdjacency(ShortRepr):
     """Manifold adjacency of a triangle mesh.
@@ -54,6 +55,7 @@ class FaceAdjacency(ShortRepr):
     boundary_edges: np.ndarray | None = None
     boundary_faces: np.ndarray | None = None
     nonmanifold_faces: list | None = None
+
 
 def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     """Face pairs across manifold edges, found with a sort-based edge table.
@@ -107,6 +109,7 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
         nonmanifold_faces=[np.unique(owner[s:s + c]) for s, c in zip(many, counts[counts > 2])],
     )
 
+
 def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Unit face normals (right-hand rule), shape (n_faces, 3)."""
     v = np.asarray(vertices, np.float64)
@@ -114,6 +117,7 @@ def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(length > 0, length, 1.0)
+
 
 def dihedral_angles(vertices, faces, adjacency, normals=None):
     """Signed exterior dihedral angle per adjacent pair, in radians.
@@ -151,6 +155,7 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
 #: Kinds of :class:`FaceLinks`.
 EDGE, FAN, NEAR, SPECK = 0, 1, 2, 3
 
+
 @dataclass(frozen=True, repr=False)
 class FaceLinks(ShortRepr):
     """Face pairs the similarity graph connects, and what cutting each one costs.
@@ -173,6 +178,7 @@ class FaceLinks(ShortRepr):
     kind: np.ndarray | None
     edges: np.ndarray | None = None
 
+
 def manifold_links(vertices, adjacency):
     """The manifold edges of ``adjacency`` as FaceLinks (lengths of the shared edges)."""
     v = np.asarray(vertices, np.float64)
@@ -180,6 +186,7 @@ def manifold_links(vertices, adjacency):
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) if e.size else np.zeros(0)
     return FaceLinks(adjacency.pairs, length, np.zeros(adjacency.pairs.shape[0], np.int8),
                      np.asarray(e, np.int64).reshape(-1, 2))
+
 
 def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fraction=0.01,
                scale=None):
@@ -247,6 +254,7 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
     edges[:base.edges.shape[0]] = base.edges
     return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds), edges)
 
+
 def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     """For each face, distance to and index of the nearest face centroid in another
     component, where that distance is at most ``reach`` or ``exact`` is set for the face
@@ -294,6 +302,7 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
             break
         k *= 4
     return dist, idx
+
 
 def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
     """Symmetric sparse similarity matrix A with zero diagonal.

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 
 __all__ = ["HierarchyNode", "Split", "Hierarchy", "canonical_labels"]
 
+
 @dataclass(eq=False, repr=False)
 class HierarchyNode(ShortRepr):
     """A set of faces in the binary hierarchy.
@@ -39,6 +40,7 @@ class HierarchyNode(ShortRepr):
     area: float
     depth: int
     children: tuple | None = None
+
 
 @dataclass(frozen=True)
 class Split:
@@ -72,6 +74,7 @@ class Split:
     kind: str
     length: float = float("nan")
     crease: float = float("nan")
+
 
 @dataclass(eq=False, repr=False)
 class Hierarchy(ShortRepr):
@@ -163,6 +166,7 @@ class Hierarchy(ShortRepr):
 
     def _labels_of(self, split_indices):
         return canonical_labels(self._leaves_of(split_indices))
+
 
 def canonical_labels(labels: ArrayLike) -> Labels:
     """Renumber labels 0..k-1 in order of each label's first face."""

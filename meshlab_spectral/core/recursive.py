@@ -56,6 +56,7 @@ from .hierarchy import Hierarchy, HierarchyNode, Split
 
 __all__ = ["Frontier", "recursive_bisection"]
 
+
 class Frontier:
     """The leaves of a growing hierarchy, each with its (cached) candidate cut."""
 
@@ -140,6 +141,7 @@ class Frontier:
         self.leaves.remove(leaf)
         self.leaves.update(sides)
         self._subgraphs.pop(leaf, None)
+
 
 def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, *,
                         area: ArrayLike | None = None, volume: ArrayLike | None = None,
@@ -255,6 +257,7 @@ def _finish(front, n_segments, size):
             f"could only make {len(front.leaves)} segments of the requested {n_segments} "
             f"(parts smaller than {smallest} are not split)")
 
+
 def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore, progress):
     """Split until ``n_segments`` leaves or the stopping rule; in automatic mode then
     record finer levels (cuts up to ``explore`` x the threshold)."""
@@ -276,6 +279,7 @@ def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, ex
             if leaf is None:
                 break
             front.split(leaf)
+
 
 def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress):
     """Split in count mode (natural cuts first, then forced ones) until ``n_segments``
@@ -305,6 +309,7 @@ def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments,
         hier.n_chosen = len(front.leaves)
     else:
         hier.n_chosen = chosen if chosen is not None else min(len(front.leaves), max_segments)
+
 
 def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", forced_last=False):
     """The leaf to split next, or None to stop.

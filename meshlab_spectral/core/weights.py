@@ -28,11 +28,13 @@ from .dual_graph import EDGE, FaceLinks, HYPERBOLIC_BAND, SPECK, dihedral_angles
 
 __all__ = ["in_band", "paper_weights", "edge_weights", "sharp_creases"]
 
+
 def in_band(si: ArrayLike, band: tuple[float, float] = HYPERBOLIC_BAND) -> NDArray[np.bool_]:
     """``band[0] < si <= band[1]``; NaN (flat faces) is never in the band."""
     si = np.asarray(si, np.float64)
     with np.errstate(invalid="ignore"):
         return (si > band[0]) & (si <= band[1])
+
 
 def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, high=1.0):
     """The published similarity: ``low`` for a pair in the hyperbolic band, else ``high``.
@@ -61,6 +63,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
     else:
         raise ValueError(f"band_rule must be 'both', 'either' or 'mean', got {rule!r}")
     return np.where(hyper, low, high).astype(np.float64)
+
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
@@ -136,6 +139,7 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     # Strictly positive weights keep the graph's connectivity intact.
     return np.maximum(w, 1e-12)
 
+
 def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, min_length=0.0,
                   theta=None):
     """Manifold edges that are sharp creases: bent at least ``min_angle`` (radians,
@@ -180,6 +184,7 @@ def sharp_creases(vertices, faces, links, min_angle, ratio=3.0, normals=None, mi
     if min_length > 0 and sharp.any():
         sharp &= _crease_line_length(links, sharp, len(vertices)) >= min_length
     return sharp
+
 
 def _crease_line_length(links, sharp, n_vertices):
     """For each link, the total length of the line of ``sharp`` (EDGE) links it is

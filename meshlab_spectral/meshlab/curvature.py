@@ -34,6 +34,7 @@ ISOLATED_METHODS = ("Quadric Fitting", "Scale Dependent Quadric Fitting")
 #: alone or beside a larger mesh); smaller ones get zero curvature.
 SDQF_MIN_COMPONENT_FACES = 50
 
+
 def _curvature_copy(vertices, faces):
     """Compact copy with only referenced vertices (the filters drop the others)."""
     used, inverse = np.unique(faces, return_inverse=True)

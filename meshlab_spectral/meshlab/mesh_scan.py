@@ -72,6 +72,7 @@ class MeshFileScan:
         tri = np.stack([idx[base], idx[base + k + 1], idx[base + k + 2]], axis=1)
         return tri, owner
 
+
 def _result(fmt, vertices, sizes, indices, problem=None):
     v = np.asarray(vertices, np.float64).reshape(-1, 3)
     sizes = np.asarray(sizes, np.int64).ravel()
@@ -81,12 +82,15 @@ def _result(fmt, vertices, sizes, indices, problem=None):
         scan.problem = _validate(scan)
     return scan
 
+
 def _failed(fmt, problem):
     return MeshFileScan(fmt, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64),
                         problem)
 
+
 def _first(idx, n=5):
     return ", ".join(str(int(i)) for i in np.asarray(idx).ravel()[:n])
+
 
 def _validate(scan):
     v = scan.vertices
@@ -107,6 +111,7 @@ def _validate(scan):
                 f"0..{scan.n_vertices - 1}; first bad faces: {_first(faces)})")
     return None
 
+
 def _data_lines(text):
     """Non-empty lines with comments removed, as token lists."""
     out = []
@@ -116,6 +121,7 @@ def _data_lines(text):
             out.append(tokens)
     return out
 
+
 def _count(token, what, limit):
     n = int(token)
     if n < 0:
@@ -123,6 +129,7 @@ def _count(token, what, limit):
     if n > limit:
         raise ValueError(f"{what} count {n} is larger than the file could hold")
     return n
+
 
 def _scan_off(path):
     size = os.path.getsize(path)
@@ -163,6 +170,7 @@ def _scan_off(path):
         idx.extend(t[1:n + 1])
     return _result("off", verts, sizes, np.array(idx, np.int64) if idx else np.zeros(0, np.int64))
 
+
 def _scan_obj(path):
     verts: list = []
     sizes: list = []
@@ -183,6 +191,7 @@ def _scan_obj(path):
                 idx.extend(ids)
     v = np.array(verts, np.float64) if verts else np.zeros((0, 3))
     return _result("obj", v, sizes, idx)
+
 
 def _scan_stl(path):
     size = os.path.getsize(path)

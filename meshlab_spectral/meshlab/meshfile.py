@@ -37,6 +37,7 @@ Y_UP_FORMATS = (".obj", ".gltf", ".glb", ".dae", ".x3d", ".wrl", ".fbx")
 #: (``comment up_axis y``): a y-up OBJ segmented into a PLY stays y up for the viewers.
 UP_COMMENT = "up_axis"
 
+
 def up_axis_for(path):
     """The up axis of a mesh file: ``"x"``, ``"y"`` or ``"z"``.
 
@@ -57,6 +58,7 @@ def up_axis_for(path):
         except OSError:
             pass
     return "y" if ext in Y_UP_FORMATS else "z"
+
 
 def scan_mesh_file(path):
     """Parse a mesh file's vertices and faces; never raises on file content.

@@ -20,6 +20,7 @@ _PLY_TYPES = {
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }
 
+
 def _scan_ply(path):
     size = os.path.getsize(path)
     with open(path, "rb") as fh:
@@ -91,6 +92,7 @@ def _scan_ply(path):
     sizes, idx = face[key]
     return _result("ply", verts, sizes, idx)
 
+
 def _unroll_strips(sizes, indices):
     """Triangles of PLY triangle strips, as MeshLab reads them: -1 restarts a strip,
     every other triangle is flipped to keep the orientation, and triangles with a
@@ -118,6 +120,7 @@ def _unroll_strips(sizes, indices):
     tri = np.stack([np.where(odd, b, a), np.where(odd, a, b), c], axis=1)
     keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
     return tri[keep]
+
 
 def _ply_ascii(body, elements):
     lines = [line.split() for line in body.decode("ascii", "replace").splitlines() if line.strip()]
@@ -162,6 +165,7 @@ def _ply_ascii(body, elements):
         out[name] = cols
     return out
 
+
 def _ply_binary(body, elements, order):
     out, pos = {}, 0
     buf = memoryview(body)
@@ -187,6 +191,7 @@ def _ply_binary(body, elements, order):
         raise ValueError(f"{extra} bytes after the last element the header declares "
                          f"(the header's counts are too small: data would be ignored)")
     return out
+
 
 def _ply_binary_lists(buf, pos, count, props, order, name):
     """An element with list properties: one record layout if every list has the

@@ -64,6 +64,7 @@ __all__ = ["find_inputs", "plan_outputs", "segment_file", "normalize_params", "r
 
 MESH_EXTENSIONS = MESH_FORMATS
 
+
 def find_inputs(source, exclude_dir=None):
     """Mesh files of a folder (recursively) or a glob pattern, sorted.
 
@@ -97,6 +98,7 @@ def find_inputs(source, exclude_dir=None):
         paths = [p for p in paths if not _inside(p, exclude_dir)]
     return root, sorted(paths)
 
+
 def plan_outputs(rels, out_dir, fmt):
     """Output paths of every input, with the collision rule of the module doc.
 
@@ -126,6 +128,7 @@ def plan_outputs(rels, out_dir, fmt):
         plan[rel] = outs
     return plan
 
+
 def segment_file(path, outputs, params, threads=1):
     """Segment one file and write its outputs (runs in a worker).
 
@@ -152,6 +155,7 @@ def segment_file(path, outputs, params, threads=1):
     except Exception as exc:
         raise RuntimeError(f"{type(exc).__name__}: {exc}") from None
 
+
 def _segment_file(path, outputs, params, threads=1):
     from ..meshlab.filter import apply
     from ..meshlab.io import load_mesh_file, save_meshset
@@ -172,6 +176,7 @@ def _segment_file(path, outputs, params, threads=1):
     return {"n_faces": int(lm.n_input_faces), "n_segments": int(res.segmentation.n_segments),
             "seconds": time.perf_counter() - t, "outputs": written}
 
+
 def normalize_params(params):
     """Parameters with every default filled in, so equal settings hash equally."""
     from ..core.presets import DEFAULT_PRESET
@@ -186,6 +191,7 @@ def normalize_params(params):
     p["options"] = dict(p["options"] or {})
     p["curvature_method"] = resolve_curvature_method(p["curvature_method"])
     return p
+
 
 @dataclass
 class BatchSummary:
@@ -209,6 +215,7 @@ class BatchSummary:
     def ok(self):
         return self.failed == 0 and self.failed_before == 0
 
+
 def _check_limits(timeout, memory_limit_mb):
     if timeout is not None and not (isinstance(timeout, (int, float)) and math.isfinite(timeout)
                                     and timeout > 0):
@@ -218,6 +225,7 @@ def _check_limits(timeout, memory_limit_mb):
                                             and memory_limit_mb > 0):
         raise ParameterError(f"memory limit must be a positive number of MiB, got "
                              f"{memory_limit_mb!r}")
+
 
 def run_batch(source, out_dir, params, *, jobs=None, fmt="ply", timeout=600.0,
               memory_limit_mb=None, dask_client=None, retry_failed=False, progress=None,

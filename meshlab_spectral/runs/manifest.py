@@ -21,8 +21,10 @@ MANIFEST = "manifest.jsonl"
 
 LOCK = ".meshlab-spectral.lock"
 
+
 def _inside(path, folder):
     return os.path.commonpath([path, folder]) == folder
+
 
 def _file_digest(path):
     h = hashlib.sha256()
@@ -31,6 +33,7 @@ def _file_digest(path):
             h.update(block)
     return h.hexdigest()
 
+
 def task_key(path, params):
     """SHA-256 of the file's content, the parameters and the package version."""
     from .. import __version__
@@ -38,12 +41,14 @@ def task_key(path, params):
     blob = json.dumps({"params": params, "version": __version__}, sort_keys=True, default=str)
     return hashlib.sha256((_file_digest(path) + blob).encode()).hexdigest()
 
+
 @dataclass
 class Manifest:
     """The folded manifest: last record per input, and what could not be read."""
 
     entries: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
+
 
 def read_manifest(out_dir):
     """Fold ``OUT/manifest.jsonl`` into its last record per input.
@@ -87,6 +92,7 @@ def read_manifest(out_dir):
         man.entries[rec["input"]] = rec
     return man
 
+
 def _foreign(rec, out_dir):
     """Why a record cannot be one this batch wrote into ``out_dir`` ('' if it can be).
 
@@ -107,9 +113,11 @@ def _foreign(rec, out_dir):
                 return f"output {o['path']} is outside {out_dir}"
     return ""
 
+
 def load_manifest(out_dir):
     """The last manifest record of every input, as a dict keyed by relative input path."""
     return read_manifest(out_dir).entries
+
 
 def _outputs_intact(entry):
     """Every output of a done record still exists with its recorded size and hash."""
@@ -123,6 +131,7 @@ def _outputs_intact(entry):
         except (OSError, KeyError, TypeError):
             return False
     return True
+
 
 def _open_own_file(path, mode):
     """Open a file the batch owns in OUT (the lock, the manifest) without following a
@@ -145,6 +154,7 @@ def _open_own_file(path, mode):
                                  "files there: remove the link") from None
         raise ParameterError(f"cannot open {path} ({exc.strerror})") from None
     return os.fdopen(fd, mode, encoding="utf-8")
+
 
 class BatchLock:
     """Exclusive lock on an output folder for the length of a batch (``flock``)."""
@@ -174,6 +184,7 @@ class BatchLock:
         if self.fh is not None:
             self.fh.close()
         return False
+
 
 def _compact(out_dir, manifest):
     """Rewrite the manifest with one line per input (atomically)."""
