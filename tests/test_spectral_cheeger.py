@@ -215,3 +215,26 @@ def test_a_direction_between_two_turned_eigenvectors_finds_the_cut_neither_axis_
     assert best.ratio < min(axes)
     side = best.mask if best.mask.sum() <= 4 else ~best.mask
     assert set(np.flatnonzero(side)) in ({4, 5}, {6, 7})
+
+
+def test_best_cut_sweeps_the_directions_it_is_given(monkeypatch):
+    # Every direction's combination of the embedding's columns is swept, besides the columns.
+    import meshlab_spectral.core.bisection as bisection
+    from meshlab_spectral.core.bisection import sweep_directions
+
+    rng = np.random.default_rng(0)
+    emb = np.column_stack([np.ones(8), rng.normal(size=(8, 2))])
+    monkeypatch.setattr(bisection, "spectral_embedding", lambda *a, **k: (np.zeros(3), emb))
+    swept = []
+    real = bisection.cheeger_sweep
+
+    def spy(adjacency, y, **kw):
+        swept.append(np.asarray(y).copy())
+        return real(adjacency, y, **kw)
+
+    monkeypatch.setattr(bisection, "cheeger_sweep", spy)
+    a = sp.csr_matrix(np.ones((8, 8)) - np.eye(8))
+    bisection.best_cut(a, n_vectors=3, multi_sweep=True, normalize=False, directions=5)
+    expected = [emb[:, 1], emb[:, 2]] + [emb[:, 1:] @ u for u in sweep_directions(5, 2)]
+    assert len(swept) == len(expected)
+    assert all(np.allclose(y, e) for y, e in zip(swept, expected))
