@@ -7,7 +7,7 @@ import scipy.sparse as sp
 
 from meshlab_spectral.core import dual_graph as dg
 from meshlab_spectral.testing import synthetic
-from meshlab_spectral.core.cheeger import cheeger_ratio, cheeger_sweep
+from meshlab_spectral.core.cheeger import cheeger_ratio, cheeger_sweep, sweep_graph
 from meshlab_spectral.core.spectral import fiedler_vector, normalize_rows, spectral_embedding
 
 
@@ -63,6 +63,24 @@ def test_sweep_with_area_volume_and_min_side():
     res = cheeger_sweep(a, y, volume=vol, min_side=3)
     assert 3 <= res.mask.sum() <= 9
     assert cheeger_ratio(a, res.mask, vol) == pytest.approx(res.ratio)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_prepared_sweep_graph_counts_each_edge_once_with_its_volume(seed):
+    # Oracle: the ratio of the returned set recomputed from the matrix, and the brute
+    # force over thresholds, with a non-degree volume given once to the graph.
+    a = random_graph(10, 0.4, seed)
+    rng = np.random.default_rng(seed)
+    y, vol = rng.normal(size=10), rng.uniform(0.5, 2.0, 10)
+    graph = sweep_graph(a, vol)
+    assert graph.row.size == a.nnz // 2 and np.all(graph.row < graph.col)
+    res = cheeger_sweep(graph, y)
+    order = np.argsort(y, kind="stable")
+    best = min(cheeger_ratio(a, np.isin(np.arange(10), order[:t]), vol) for t in range(1, 10))
+    assert res.ratio == pytest.approx(best)
+    assert cheeger_ratio(a, res.mask, vol) == pytest.approx(res.ratio)
+    with pytest.raises(ValueError, match="10 nodes, y has 9"):
+        cheeger_sweep(graph, y[:9])
 
 
 @pytest.mark.parametrize("solver", ["dense", "eigsh", "lobpcg"])

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import connected_components
 
-from .cheeger import cheeger_ratio, cheeger_sweep, component_sweep, cut_weight
+from .cheeger import cheeger_ratio, cheeger_sweep, component_sweep, cut_weight, sweep_graph
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
 from .reprs import ShortRepr
 
@@ -210,11 +210,12 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
                                  initial=initial, normalize=normalize, mass=mass)
         columns = [y]
 
+    graph = sweep_graph(adjacency, volume)  # once for every column and both exponents
+
     def sweep_columns(p):
         found = []
         for y in columns:
-            found.append((cheeger_sweep(adjacency, y, volume=volume, min_side=min_side,
-                                        balance=p), y))
+            found.append((cheeger_sweep(graph, y, min_side=min_side, balance=p), y))
             if components:
                 pieces = component_sweep(adjacency, y, volume=volume, min_side=min_side,
                                          balance=p)

@@ -31,7 +31,7 @@ from .reprs import ShortRepr
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats, SparseMatrix
 
-__all__ = ["SweepCut", "cheeger_sweep", "component_sweep", "cheeger_ratio", "cut_weight",
+__all__ = ["SweepCut", "SweepGraph", "sweep_graph", "cheeger_sweep", "component_sweep", "cheeger_ratio", "cut_weight",
            "node_volume"]
 
 
@@ -53,6 +53,48 @@ class SweepCut(ShortRepr):
     cut: float
     volume: tuple
     threshold: float
+
+
+@dataclass(frozen=True, repr=False)
+class SweepGraph(ShortRepr):
+    """A graph as the sweep reads it: each undirected edge once, and node volumes.
+
+    Built once per part by :func:`sweep_graph`; a part is swept along many
+    orderings (every embedding column and direction), and extracting the
+    upper triangle of the matrix again for each was most of the sweep's time.
+
+    Attributes
+    ----------
+    row, col : (m,) int arrays, the ends of each edge (row < col).
+    weight : (m,) float array, the edge weights.
+    volume : (n,) float array, the node volumes.
+    """
+
+    row: np.ndarray
+    col: np.ndarray
+    weight: np.ndarray
+    volume: np.ndarray
+
+    @property
+    def shape(self) -> tuple:
+        """``(n, n)``, as for the matrix it was built from."""
+        return (self.volume.shape[0], self.volume.shape[0])
+
+
+def sweep_graph(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> SweepGraph:
+    """The edges (each once) and node volumes of ``adjacency``, for repeated sweeps.
+
+    Parameters
+    ----------
+    adjacency : (n, n) sparse symmetric similarity matrix.
+    volume : (n,) float array, optional; the weighted degree when omitted.
+
+    Returns
+    -------
+    SweepGraph
+    """
+    a = sp.coo_matrix(sp.triu(adjacency, k=1))
+    return SweepGraph(row=a.row, col=a.col, weight=a.data, volume=node_volume(adjacency, volume))
 
 
 def node_volume(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> Floats:
@@ -103,7 +145,8 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
 
     Parameters
     ----------
-    adjacency : (n, n) sparse symmetric similarity matrix, n >= 2.
+    adjacency : (n, n) sparse symmetric similarity matrix, n >= 2, or the
+        :class:`SweepGraph` of one (then ``volume`` is the graph's own).
     y : (n,) float array, node ordering weight.
     volume : (n,) float array, optional; weighted degree when omitted.
     min_side : int, smallest number of nodes allowed on either side.
@@ -121,17 +164,19 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
     n = y.shape[0]
     if n < 2:
         raise ValueError(f"cannot cut a graph of {n} node(s)")
-    a = sp.coo_matrix(sp.triu(adjacency, k=1))
-    vol = node_volume(adjacency, volume)
+    graph = adjacency if isinstance(adjacency, SweepGraph) else sweep_graph(adjacency, volume)
+    vol = graph.volume
+    if vol.shape != (n,):
+        raise ValueError(f"the graph has {vol.shape[0]} nodes, y has {n}")
     order = np.argsort(y, kind="stable")
     pos = np.empty(n, np.int64)
     pos[order] = np.arange(n)
-    pi, pj = pos[a.row], pos[a.col]
+    pi, pj = pos[graph.row], pos[graph.col]
     lo = np.minimum(pi, pj)
     hi = np.maximum(pi, pj)
     # Edge (i, j) is cut for S_t with lo < t <= hi (t = |S_t|).
-    diff = np.bincount(lo + 1, weights=a.data, minlength=n + 1)
-    diff -= np.bincount(hi + 1, weights=a.data, minlength=n + 1)
+    diff = np.bincount(lo + 1, weights=graph.weight, minlength=n + 1)
+    diff -= np.bincount(hi + 1, weights=graph.weight, minlength=n + 1)
     cut = np.cumsum(diff)[1:n]
     vol_s = np.cumsum(vol[order])[: n - 1]
     total = vol.sum()
