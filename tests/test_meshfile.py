@@ -213,3 +213,45 @@ def test_running_out_of_memory_is_not_blamed_on_the_file(tmp_path, monkeypatch, 
     assert main(["segment", str(path), str(tmp_path / "o.ply")]) == 1
     err = capsys.readouterr().err
     assert "out of memory" in err and "malformed" not in err and "internal error" not in err
+
+
+PLAIN_OFF_CASES = {
+    "triangles": "OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1.25e-3\n3 0 1 2\n3 0 2 3\n",
+    "counts on the first line, blank lines": "OFF 4 2 0\n\n0 0 0\n1 0 0\n\n0 1 0\n0 0 1\n3 0 1 2\n\n3 0 2 3\n",
+    "vertex colours": "OFF\n4 1 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n0 0 1 1 1 1\n4 0 1 2 3\n",
+    "a quad and a triangle": "OFF\n5 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n2 2 2\n4 0 1 2 3\n3 0 2 4\n",
+    "CRLF": "OFF\r\n3 1 0\r\n0 0 0\r\n1 0 0\r\n0 1 0\r\n3 0 1 2\r\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(PLAIN_OFF_CASES))
+def test_the_fast_off_reader_gives_what_the_line_reader_gives(tmp_path, monkeypatch, name):
+    from meshlab_spectral.meshlab import mesh_scan
+
+    path = tmp_path / "m.off"
+    path.write_bytes(PLAIN_OFF_CASES[name].encode())
+    fast = mesh_scan._scan_plain_off(path.read_text(), path.stat().st_size)
+    assert fast is not None, "the C path should take this file"
+    monkeypatch.setattr(mesh_scan, "_scan_plain_off", lambda text, size: None)
+    lines = mesh_scan._scan_off(str(path))
+    assert fast.problem is None and lines.problem is None
+    for field in ("vertices", "face_sizes", "face_indices"):
+        a, b = getattr(fast, field), getattr(lines, field)
+        assert a.dtype == b.dtype and np.array_equal(a, b), field
+
+
+@pytest.mark.parametrize("text, message", [
+    # As one stream of numbers these would read as two triangles: only the lines tell.
+    ("OFF\n5 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 1 1\n3 0 1\n2 3 4 0 1\n", "face 0 lists 2 indices"),
+    ("OFF\n3 1 0\n0 0 0\n1 0 x\n0 1 0\n3 0 1 2\n", "could not convert|invalid|x"),
+    ("OFF\n3 1 0\n0 0 0\n1 0\n0 1 0\n3 0 1 2\n", "vertex 1 has fewer than 3 coordinates"),
+])
+def test_what_the_fast_reader_cannot_take_is_read_by_lines(tmp_path, no_pymeshlab_load, text,
+                                                           message):
+    from meshlab_spectral.meshlab import mesh_scan
+
+    path = tmp_path / "m.off"
+    path.write_text(text)
+    assert mesh_scan._scan_plain_off(text, len(text)) is None
+    with pytest.raises(MeshError, match=message):
+        load_mesh_file(str(path))

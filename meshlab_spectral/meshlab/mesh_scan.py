@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import struct
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,7 +138,12 @@ def _scan_off(path):
         raw = fh.read()
     if b"BINARY" in raw.split(b"\n", 1)[0].upper():
         return _failed("off", "binary OFF is not supported; convert it to ASCII OFF or PLY")
-    lines = _data_lines(raw.decode("utf-8", "replace"))
+    text = raw.decode("utf-8", "replace")
+    if "#" not in text:
+        scan = _scan_plain_off(text, size)
+        if scan is not None:
+            return scan
+    lines = _data_lines(text)
     if not lines or not lines[0][0].endswith("OFF"):
         return _failed("off", "not an OFF file (the first line must be OFF)")
     tokens = lines[0][1:]
@@ -169,6 +175,64 @@ def _scan_off(path):
         sizes[i] = n
         idx.extend(t[1:n + 1])
     return _result("off", verts, sizes, np.array(idx, np.int64) if idx else np.zeros(0, np.int64))
+
+
+def _numbers(lines, dtype):
+    """The whitespace-separated numbers of ``lines`` parsed in C, or None where one is not."""
+    with warnings.catch_warnings():
+        # numpy warns (and stops) at the first token it cannot parse; the caller sees the count.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            return np.fromstring(" ".join(lines), dtype=dtype, sep=" ")
+        except ValueError:
+            return None
+
+
+def _scan_plain_off(text, size):
+    """The common OFF file (no comments, the same number of values on every vertex line, no
+    extra values after a face's indices) parsed in C; None for anything else, which
+    :func:`_scan_off`'s line-by-line reader then reads (and words the errors of).
+
+    Gives the same arrays as the line-by-line reader: a test compares the two.
+    """
+    lines = text.splitlines()
+    counts = np.fromiter(map(len, map(str.split, lines)), np.int64, len(lines))
+    if not counts.all():  # blank lines: keep the others
+        lines = [line for line, c in zip(lines, counts) if c]
+        counts = counts[counts > 0]
+    if not lines:
+        return None
+    head = lines[0].split()
+    if head[0] != "OFF" or len(head) not in (1, 4):
+        return None
+    row = 1 if len(head) == 4 else 2
+    tokens = head[1:] if len(head) == 4 else (lines[1].split() if len(lines) > 1 else [])
+    if len(tokens) < 3:
+        return None
+    try:
+        nv = _count(tokens[0], "vertex", size // 6 + 1)
+        nf = _count(tokens[1], "face", size // 8 + 1)
+    except ValueError:
+        return None
+    vcounts, fcounts = counts[row:row + nv], counts[row + nv:row + nv + nf]
+    if nv == 0 or nf == 0 or vcounts.size < nv or fcounts.size < nf:
+        return None
+    per_vertex = int(vcounts[0])
+    if per_vertex < 3 or np.any(vcounts != per_vertex):
+        return None
+    coords = _numbers(lines[row:row + nv], np.float64)
+    if coords is None or coords.size != nv * per_vertex:
+        return None
+    ints = _numbers(lines[row + nv:row + nv + nf], np.int64)
+    if ints is None or ints.size != int(fcounts.sum()):
+        return None
+    starts = np.concatenate([[0], np.cumsum(fcounts)[:-1]])
+    sizes = ints[starts]
+    if np.any(fcounts != sizes + 1):
+        return None
+    keep = np.ones(ints.size, bool)
+    keep[starts] = False
+    return _result("off", coords.reshape(nv, per_vertex)[:, :3], sizes, ints[keep])
 
 
 def _scan_obj(path):
