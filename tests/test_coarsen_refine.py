@@ -134,10 +134,17 @@ def test_largest_piece_rule_leaves_both_sides_connected():
     v, f = synthetic.uv_sphere(1.0, 12, 16)
     a = dg.similarity_matrix(dg.face_adjacency(f), np.ones(dg.face_adjacency(f).pairs.shape[0]), len(f))
     area = rng.uniform(0.5, 1.5, len(f))
-    for trial in range(20):
-        mask = rng.random(len(f)) < 0.5
+    upper = sp.triu(a, k=1).tocoo()
+    edges = (upper.row, upper.col)
+    centroid_z = v[f].mean(axis=1)[:, 2]
+    masks = [rng.random(len(f)) < 0.5 for _ in range(20)] + [centroid_z < 0.3]
+    for mask in masks:
         out = _largest_piece_rule(a, mask, area)
+        # With the edge list (the fast check of connected sides) the same answer.
+        assert np.array_equal(_largest_piece_rule(a, mask, area, edges=edges), out)
         for side in (True, False):
             idx = np.flatnonzero(out == side)
             assert idx.size > 0
             assert connected_components(a[idx][:, idx], directed=False)[0] == 1
+    # Two connected sides (a cap and the rest) are kept as they are.
+    assert np.array_equal(out, masks[-1])

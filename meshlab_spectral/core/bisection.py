@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .cheeger import cheeger_ratio, cheeger_sweep, component_sweep, cut_weight, sweep_graph
@@ -108,15 +109,25 @@ class CutRule:
                          "forced" if forced else "cut", y, fallback)
 
 
-def _largest_piece_rule(adj, mask, area):
+def _largest_piece_rule(adj, mask, area, edges=None):
     """Move every piece of a side but its largest to the other side.
 
     On a connected graph this ends with both sides connected: a moved piece
     touches the other side (the graph is connected), so it joins one of that
     side's pieces and the total number of pieces drops at every change. On a
     disconnected graph (not given by the recursion) it stops when a change
-    no longer lowers that number.
+    no longer lowers that number. ``edges`` (row, col), each edge once, when
+    given, answers the common case (both sides already connected) in one pass.
     """
+    if edges is not None:
+        # The common case in one call: both sides connected (two pieces in all once
+        # the cut edges are gone), as the loop below would find on its first pass.
+        row, col = edges
+        kept = mask[row] == mask[col]
+        n = mask.size
+        uncut = sp.csr_matrix((np.ones(int(kept.sum())), (row[kept], col[kept])), shape=(n, n))
+        if connected_components(uncut, directed=False)[0] == 2:
+            return mask
     mask = mask.copy()
     best = np.inf
     while True:
@@ -231,7 +242,7 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
     forced = forced_balance is not None and sweep.ratio > forced_ratio
     if forced:
         sweep, y = sweep_columns(forced_balance)
-    mask = _largest_piece_rule(adjacency, sweep.mask, area)
+    mask = _largest_piece_rule(adjacency, sweep.mask, area, edges=(graph.row, graph.col))
     if mask.all() or not mask.any():
         mask = sweep.mask
     if mask is sweep.mask and not forced:

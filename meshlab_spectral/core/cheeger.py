@@ -93,8 +93,14 @@ def sweep_graph(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> Swe
     -------
     SweepGraph
     """
-    a = sp.coo_matrix(sp.triu(adjacency, k=1))
-    return SweepGraph(row=a.row, col=a.col, weight=a.data, volume=node_volume(adjacency, volume))
+    a = sp.csr_matrix(adjacency)
+    if not a.has_canonical_format:  # sorted, each entry once (as sp.triu gives); not in place
+        a = a.copy()
+        a.sum_duplicates()
+    row = np.repeat(np.arange(a.shape[0], dtype=a.indices.dtype), np.diff(a.indptr))
+    upper = a.indices > row
+    return SweepGraph(row=row[upper], col=a.indices[upper], weight=a.data[upper],
+                      volume=node_volume(a, volume))
 
 
 def node_volume(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> Floats:
