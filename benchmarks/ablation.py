@@ -42,8 +42,6 @@ def variants(base):
                     {"forced_balance": None}))
     if base["refine_rounds"]:
         out.append(("- boundary refinement", "refine_rounds = 0", {"refine_rounds": 0}))
-    if base["curvature_smoothing"]:
-        out.append(("- curvature smoothing", "curvature_smoothing = 0", {"curvature_smoothing": 0}))
     if base["multi_sweep"]:
         out.append(("- multi-vector sweep", "multi_sweep = false, n_vectors = 2",
                     {"multi_sweep": False, "n_vectors": 2}))

@@ -286,10 +286,10 @@ def test_paper_preset_is_the_published_method():
 
     p = PRESETS["paper"]
     published = dict(band=(0.25, 0.5), band_rule="both", band_weight=0.1, concavity=0.0,
-                     convexity=0.0, edge_length=False, volume="degree", balance=1.0,
+                     edge_length=False, volume="degree", balance=1.0,
                      n_vectors=2, normalize_rows=True, multi_sweep=False, split_order="faces",
-                     forced_balance=None, curvature_smoothing=0, refine_rounds=0,
-                     min_fragment_fraction=0.0, coarsen=0, min_fraction=0.0, min_faces=1)
+                     forced_balance=None, curvature_scale=0.0, refine_rounds=0,
+                     min_fragment_fraction=0.0, coarsen=0, min_fraction=0.0)
     assert {k: p[k] for k in published} == published
 
 

@@ -142,66 +142,6 @@ def test_lobpcg_without_pyamg_uses_a_diagonal_preconditioner(monkeypatch):
     assert np.allclose(vals, ref, atol=1e-5)
 
 
-@pytest.mark.parametrize("seed", range(40))
-def test_component_sweep_equals_brute_force_over_the_pieces_of_every_threshold_set(seed):
-    # Oracle: every connected component of every prefix and suffix of the ordering,
-    # its ratio computed from scratch.
-    from scipy.sparse.csgraph import connected_components
-
-    from meshlab_spectral.core.cheeger import component_sweep, node_volume
-
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(4, 30))
-    rows = list(range(1, n)) + list(rng.integers(0, n, n))
-    cols = [int(rng.integers(0, i)) for i in range(1, n)] + list(rng.integers(0, n, n))
-    keep = [(r, c) for r, c in zip(rows, cols) if r != c]
-    w = rng.random(len(keep)) + 0.1
-    a = sp.coo_matrix((w, tuple(np.array(keep).T)), shape=(n, n)).tocsr()
-    a = (a + a.T).tocsr()
-    y = rng.normal(size=n)
-    balance = float(rng.choice([1.0, 0.7, 0.5]))
-    min_side = int(rng.integers(1, 3))
-    vol = node_volume(a, None if seed % 2 else rng.random(n) + 0.5)
-    total = vol.sum()
-
-    def ratio(mask):
-        small = min(vol[mask].sum(), total - vol[mask].sum())
-        return a[mask][:, ~mask].sum() / (small ** balance * total ** (1 - balance))
-
-    best = np.inf
-    for order in (np.argsort(y, kind="stable"), np.argsort(-y, kind="stable")):
-        for t in range(1, n):
-            idx = order[:t]
-            _, comp = connected_components(a[idx][:, idx], directed=False)
-            for c in np.unique(comp):
-                mask = np.zeros(n, bool)
-                mask[idx[comp == c]] = True
-                if min_side <= mask.sum() <= n - min_side:
-                    best = min(best, ratio(mask))
-    found = component_sweep(a, y, volume=vol, min_side=min_side, balance=balance)
-    assert found is not None and np.isfinite(best)
-    assert found.ratio == pytest.approx(best) and ratio(found.mask) == pytest.approx(best)
-    _, comp = connected_components(a[found.mask][:, found.mask], directed=False)
-    assert comp.max() == 0  # the cut-off side is one piece
-
-
-def test_component_sweep_cuts_off_one_of_two_twin_appendages():
-    # A clique 0-3 with two twin branches 4-5 and 6-7 on node 0: y is the same on both
-    # branches, so every threshold set holds both or neither; the component sweep can
-    # take one, which is cheaper at balance < 1 (one edge for half the volume).
-    from meshlab_spectral.core.cheeger import component_sweep
-
-    edges = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (0, 4), (4, 5), (0, 6), (6, 7)]
-    a = sp.coo_matrix((np.ones(len(edges)), tuple(np.array(edges).T)), shape=(8, 8)).tocsr()
-    a = (a + a.T).tocsr()
-    y = np.array([-1.0, -1.1, -1.2, -1.3, 1.0, 2.0, 1.0, 2.0])
-    plain = cheeger_sweep(a, y, balance=0.5)
-    pieces = component_sweep(a, y, balance=0.5)
-    assert set(np.flatnonzero(~plain.mask)) == {4, 5, 6, 7}
-    assert set(np.flatnonzero(pieces.mask)) in ({4, 5}, {6, 7})
-    assert pieces.ratio < plain.ratio
-
-
 def test_sweep_directions_are_fixed_unit_vectors_that_cover_the_embedding():
     from meshlab_spectral.core.bisection import sweep_directions
 

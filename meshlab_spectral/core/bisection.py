@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .cheeger import cheeger_ratio, cheeger_sweep, component_sweep, cut_weight, sweep_graph
+from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, sweep_graph
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
 from .reprs import ShortRepr
 
@@ -72,11 +72,10 @@ class CutRule:
     min_size: float = 1
     forced_score: float = np.inf
     forced_balance: float | None = None
-    components: bool = False
     near_tie: float = 0.0
     directions: int = 0
 
-    def candidate(self, sub, area, volume, size, mass, initial, timer):
+    def candidate(self, sub, area, volume, size, mass, timer):
         """The candidate cut of one connected leaf.
 
         Parameters
@@ -84,7 +83,6 @@ class CutRule:
         sub : (n, n) csr_matrix, the leaf's subgraph (connected).
         area, size : (n,) arrays of the leaf's nodes (size: faces or area fraction).
         volume, mass : (n,) arrays or None (weighted degree).
-        initial : warm-start vector or None.
         timer : list [wall, cpu] the eigensolve time is added to.
         """
         leaf_size = float(size.sum())
@@ -94,11 +92,10 @@ class CutRule:
         t_wall, t_cpu = time.perf_counter(), time.process_time()
         mask, ratio, cut, y, forced = best_cut(
             sub, n_vectors=self.n_vectors, solver=self.solver, seed=self.seed, volume=volume,
-            area=area, min_side=min_side, multi_sweep=self.multi_sweep, initial=initial,
+            area=area, min_side=min_side, multi_sweep=self.multi_sweep,
             normalize=self.normalize, balance=self.balance,
             forced_ratio=self.forced_score / np.sqrt(leaf_size),
-            forced_balance=self.forced_balance, mass=mass, components=self.components,
-            near_tie=self.near_tie, directions=self.directions)
+            forced_balance=self.forced_balance, mass=mass, near_tie=self.near_tie, directions=self.directions)
         timer[0] += time.perf_counter() - t_wall
         timer[1] += time.process_time() - t_cpu
         small = min(size[mask].sum(), size[~mask].sum())
@@ -159,8 +156,7 @@ def sweep_directions(count, dim):
 
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
              min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
-             forced_ratio=np.inf, forced_balance=None, mass=None, components=False,
-             near_tie=0.0, directions=0):
+             forced_ratio=np.inf, forced_balance=None, mass=None, near_tie=0.0, directions=0):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -183,10 +179,6 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
     forced_balance : float, optional, the exponent of such forced cuts.
     mass : (n,) float array, optional, the embedding's mass matrix (weighted
         degree by default; see :func:`~meshlab_spectral.core.spectral.spectral_embedding`).
-    components : bool
-        Also score the connected pieces of every threshold set
-        (:func:`~meshlab_spectral.core.cheeger.component_sweep`): one leg of a
-        symmetric pair, where a threshold set holds both.
     near_tie : float >= 0
         Cuts whose ratio is within this fraction of the lowest count as tied;
         of those, the one with the largest smaller side wins (a leg rather than a
@@ -227,11 +219,6 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         found = []
         for y in columns:
             found.append((cheeger_sweep(graph, y, min_side=min_side, balance=p), y))
-            if components:
-                pieces = component_sweep(adjacency, y, volume=volume, min_side=min_side,
-                                         balance=p)
-                if pieces is not None:
-                    found.append((pieces, y))
         lowest = min(found, key=lambda c: c[0].ratio)  # the first of equal ratios
         if near_tie and np.isfinite(lowest[0].ratio):
             tied = [c for c in found if c[0].ratio <= lowest[0].ratio * (1 + near_tie)]

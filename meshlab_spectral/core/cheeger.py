@@ -11,11 +11,6 @@ paper's), or any non-negative per-node volume (e.g. face area). An edge
 ``(i, j)`` is cut exactly for the thresholds between the positions of ``i``
 and ``j`` in the ordering, so all ``n - 1`` cut values come from one
 difference array and a cumulative sum: O(m + n log n) in all.
-
-:func:`component_sweep` scores the connected pieces of every threshold set
-instead (union-find along the ordering, O(m alpha(n)) in a Python loop: about
-40 ms for 3000 nodes), so one of several appendages that reach the same values
-of ``y`` can be cut off alone.
 """
 
 from __future__ import annotations
@@ -25,13 +20,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 from .reprs import ShortRepr
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats, SparseMatrix
 
-__all__ = ["SweepCut", "SweepGraph", "sweep_graph", "cheeger_sweep", "component_sweep", "cheeger_ratio", "cut_weight",
+__all__ = ["SweepCut", "SweepGraph", "sweep_graph", "cheeger_sweep", "cheeger_ratio", "cut_weight",
            "node_volume"]
 
 
@@ -203,77 +197,3 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
     return SweepCut(mask=mask, ratio=float(ratio[best]), cut=float(cut[best]),
                     volume=(float(vol_s[best]), float(total - vol_s[best])),
                     threshold=float(y[order[t - 1]]))
-
-
-def component_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | None = None,
-                    min_side: int = 1, balance: float = 1.0) -> SweepCut | None:
-    """Minimise the generalised ratio over the connected pieces of the threshold sets.
-
-    A threshold set ``S_t`` of an eigenvector often holds several appendages at
-    once (two legs of a symmetric animal reach the same values); the ordinary
-    sweep can only take them together. Here every connected component of
-    every ``S_t`` (from both ends of the ordering) is a candidate: nodes are
-    added in order of ``y`` and merged with their already-added neighbours by
-    union-find, each merged component's cut and volume updated in O(degree).
-
-    Returns
-    -------
-    SweepCut of the best component (``mask`` True on it), or None when no
-    component has both sides of at least ``min_side`` nodes.
-    """
-    y = np.asarray(y, np.float64)
-    a = sp.csr_matrix(adjacency)
-    n = y.shape[0]
-    vol = node_volume(a, volume)
-    deg = np.asarray(a.sum(axis=1), np.float64).ravel().tolist()
-    vol_l = vol.tolist()
-    total = float(vol.sum())
-    m = max(1, int(min_side))
-    indptr, indices, data = a.indptr.tolist(), a.indices.tolist(), a.data.tolist()
-    p = float(balance)
-    scale = total ** (1.0 - p)
-    best_ratio, best = np.inf, None
-    for order in (np.argsort(y, kind="stable"), np.argsort(-y, kind="stable")):
-        order_l = order.tolist()
-        parent = [-1] * n
-        cut = [0.0] * n
-        cvol = [0.0] * n
-        count = [0] * n
-        for step in range(n - 1):
-            v = order_l[step]
-            parent[v] = v
-            c, vv, k = deg[v], vol_l[v], 1
-            inner: dict = {}
-            for e in range(indptr[v], indptr[v + 1]):
-                u = indices[e]
-                if parent[u] >= 0:
-                    r = u
-                    while parent[r] != r:
-                        r = parent[r]
-                    while parent[u] != r:  # path compression
-                        parent[u], u = r, parent[u]
-                    inner[r] = inner.get(r, 0.0) + data[e]
-            for r, w in inner.items():
-                c += cut[r] - 2.0 * w
-                vv += cvol[r]
-                k += count[r]
-                parent[r] = v
-            cut[v], cvol[v], count[v] = c, vv, k
-            if k < m or n - k < m:
-                continue
-            small = vv if vv < total - vv else total - vv
-            if small <= 0:
-                continue
-            ratio = c / small if p == 1.0 else c / (small ** p * scale)
-            if ratio < best_ratio:
-                best_ratio, best = ratio, (order, step, c, vv, v)
-    if best is None:
-        return None
-    order, step, c, vv, v = best
-    idx = order[: step + 1]
-    _, comp = connected_components(a[idx][:, idx], directed=False)
-    where = int(np.flatnonzero(idx == v)[0])
-    mask = np.zeros(n, bool)
-    mask[idx[comp == comp[where]]] = True
-    return SweepCut(mask=mask, ratio=float(best_ratio), cut=float(c),
-                    volume=(float(vv), total - float(vv)), threshold=float(y[v]))

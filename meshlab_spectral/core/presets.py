@@ -19,7 +19,6 @@ __all__ = ["PRESETS", "DEFAULT_PRESET", "resolve_options", "OPTION_DOCS"]
 
 #: Every option, its meaning, for --help and error messages.
 OPTION_DOCS = {
-    "curvature_smoothing": "rounds of area-weighted averaging of face curvatures over the dual graph (0 = off)",
     "curvature_scale": "measure the curvature of the surface averaged over this radius, as a fraction of sqrt(surface area), from the edges' dihedral angles (0 = the input's per-vertex curvatures, the paper)",
     "bend_scale": "concavity reads the more concave of the edge's dihedral angle and the concave bend of the surface across the edge over this radius (fraction of sqrt(area)), so a crease spread over many small edges counts as one sharp edge (0 = the edge's angle alone)",
     "flat_threshold": "a face is flat (no shape index) when curvedness * average radius < this",
@@ -27,7 +26,6 @@ OPTION_DOCS = {
     "band_rule": "how two faces' shape indices are read: both | either | mean | none",
     "band_weight": "similarity of a pair in the band (the paper's 0.1)",
     "concavity": "strength of the dihedral-angle factor on concave edges (0 = off)",
-    "convexity": "strength of the dihedral-angle factor on convex edges (0 = off)",
     "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces that are bent less, is a sharp CAD crease (0 = off)",
     "sharp_weight": "factor on the similarity of a sharp CAD crease",
     "sharp_line": "a sharp crease counts only on a line of sharp edges at least this long, in average radii of the surface (0 = every sharp edge)",
@@ -37,19 +35,16 @@ OPTION_DOCS = {
     "n_vectors": "eigenvectors in the embedding (2 = one 2-way cut)",
     "normalize_rows": "Ng-Jordan-Weiss row normalisation of the embedding",
     "multi_sweep": "sweep every embedding column and keep the best cut",
-    "components": "also score the connected pieces of every sweep's threshold sets, so one of several appendages that reach the same eigenvector values (two legs of a symmetric pair) can be cut off alone",
     "directions": "with multi_sweep, also sweep along this many fixed directions of the embedding (combinations of its eigenvectors), so the best cut does not depend on how eigenvectors of nearly equal eigenvalues turned (0 = the eigenvectors only)",
     "near_tie": "cuts whose ratio is within this fraction of the cheapest are tied, within a part and between parts: the one with the larger smaller side wins (0 = the cheapest)",
     "split_order": "which part to split next: faces | area | cheeger",
     "forced_score": "target count: a leaf whose best cut scores above this has no natural boundary (forced cut)",
     "forced_balance": "balance exponent of forced cuts (null = off): favours cutting off small pieces",
-    "min_faces": "smallest part a cut may create, in faces",
     "min_fraction": "smallest part a cut may create, as a fraction of the mesh's faces (of its area with volume=area)",
     "max_score": "automatic stopping: a cut is natural while ratio * sqrt(size) <= this (size: faces, or area fraction with volume=area)",
     "stop_rule": "automatic stopping: first (stop at the first unnatural cut, in split order) | skip (pass over that part, go on with the others)",
     "max_segments": "cap on the number of segments in automatic mode (finer levels are still recorded)",
     "solver": "eigensolver: auto | dense | eigsh | lobpcg",
-    "warm_start": "start each eigensolve from the parent's face weights",
     "link_components": "link faces around non-manifold edges, nearby components and specks (see proximity, speck_fraction)",
     "proximity": "link faces of different components closer than this fraction of the average radius",
     "speck_fraction": "components below this fraction of the area hold on to their nearest neighbour (never a part)",
@@ -63,7 +58,6 @@ OPTION_DOCS = {
 
 _PRESETS = {
     "paper": dict(
-        curvature_smoothing=0,
         curvature_scale=0.0,
         bend_scale=0.0,
         flat_threshold=0.05,
@@ -71,7 +65,6 @@ _PRESETS = {
         band_rule="both",
         band_weight=0.1,
         concavity=0.0,
-        convexity=0.0,
         sharp_angle=0.0,
         sharp_weight=1.0,
         sharp_line=0.0,
@@ -81,11 +74,9 @@ _PRESETS = {
         n_vectors=2,
         normalize_rows=True,
         multi_sweep=False,
-        components=False,
         near_tie=0.0,
         directions=0,
         split_order="faces",
-        min_faces=1,
         min_fraction=0.0,
         max_score=0.15,
         stop_rule="skip",
@@ -93,7 +84,6 @@ _PRESETS = {
         forced_balance=None,
         max_segments=64,
         solver="auto",
-        warm_start=False,
         link_components=False,
         proximity=0.02,
         speck_fraction=0.01,
@@ -254,7 +244,6 @@ def _band(value):
 
 #: How each option's value is checked (and normalised) before use.
 _CHECKS = {
-    "curvature_smoothing": _number(0, integer=True),
     "curvature_scale": _number(0, 1),
     "bend_scale": _number(0, 1),
     "flat_threshold": _number(0),
@@ -263,7 +252,6 @@ _CHECKS = {
     "band_weight": _number(0, lo_open=True),
     # Negative strengths weight edges up instead of down (measured in the tuning log).
     "concavity": _number(),
-    "convexity": _number(),
     "sharp_angle": _number(0, 180),
     "sharp_weight": _number(0, 1, lo_open=True),
     "sharp_line": _number(0, 1000),
@@ -273,11 +261,9 @@ _CHECKS = {
     "n_vectors": _number(2, integer=True),
     "normalize_rows": _flag,
     "multi_sweep": _flag,
-    "components": _flag,
     "near_tie": _number(0, 1),
     "directions": _number(0, 256, integer=True),
     "split_order": _choice("faces", "area", "cheeger"),
-    "min_faces": _number(1, integer=True),
     "min_fraction": _number(0, 0.5),
     "forced_score": _number(0, lo_open=True, inf=True),
     "forced_balance": _number(0, 1, lo_open=True, optional=True),
@@ -285,7 +271,6 @@ _CHECKS = {
     "stop_rule": _choice("first", "skip"),
     "max_segments": _number(1, integer=True),
     "solver": _choice("auto", "dense", "eigsh", "lobpcg"),
-    "warm_start": _flag,
     "link_components": _flag,
     "proximity": _number(0),
     "speck_fraction": _number(0, 0.5),

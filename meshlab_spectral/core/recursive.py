@@ -60,19 +60,19 @@ __all__ = ["Frontier", "recursive_bisection"]
 class Frontier:
     """The leaves of a growing hierarchy, each with its (cached) candidate cut."""
 
-    def __init__(self, adjacency, area, volume, node_faces, rule, warm_start, size=None,
-                 mass=None, lengths=None):
+    def __init__(self, adjacency, area, volume, node_faces, rule, size=None, mass=None,
+                 lengths=None):
         self.a = adjacency
         self.lengths = lengths
         self.area, self.volume, self.node_faces = area, volume, node_faces
         self.size = node_faces if size is None else size
         self.mass = mass
-        self.rule, self.warm_start = rule, warm_start
+        self.rule = rule
         n = adjacency.shape[0]
         root = HierarchyNode(0, -1, np.arange(n, dtype=np.int64), float(area.sum()), 0)
         self.hierarchy = Hierarchy(n_faces=int(node_faces.sum()), nodes=[root])
         self.leaves = {0}
-        self._cands, self._subgraphs, self._parent_y = {}, {}, {}
+        self._cands, self._subgraphs = {}, {}
 
     def size_of(self, leaf):
         return float(self.size[self.hierarchy.nodes[leaf].faces].sum())
@@ -102,11 +102,10 @@ class Frontier:
                 c = Candidate(comp == int(np.argmax(piece_area)), 0.0, 0.0, 0.0, "component",
                               length=0.0, crease=0.0)
             else:
-                init = self._parent_y.get(leaf) if self.warm_start else None
                 c = self.rule.candidate(sub, self.area[idx],
                                         None if self.volume is None else self.volume[idx],
                                         self.size[idx],
-                                        None if self.mass is None else self.mass[idx], init,
+                                        None if self.mass is None else self.mass[idx],
                                         self.hierarchy.solve_seconds)
                 mask = c.mask if c.mask is not None else c.fallback
                 if self.lengths is not None and mask is not None:
@@ -130,8 +129,6 @@ class Frontier:
                                   node.depth + 1)
             hier.nodes.append(child)
             sides.append(child.id)
-            if c.y is not None:
-                self._parent_y[child.id] = c.y[side_mask]
         node.children = tuple(sides)
         sizes = tuple(int(self.node_faces[hier.nodes[i].faces].sum()) for i in sides)
         hier.splits.append(Split(node=leaf, children=tuple(sides), ratio=float(c.ratio),
@@ -148,14 +145,14 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         split_order: str = "faces", n_vectors: int = 2, solver: str = "auto",
                         seed: int = 0, min_faces: int = 1, max_score: float = np.inf,
                         max_segments: int = 64, multi_sweep: bool = False,
-                        normalize: bool = True, warm_start: bool = True,
+                        normalize: bool = True,
                         progress: Progress | None = None, node_faces: ArrayLike | None = None,
                         balance: float = 1.0, forced_score: float = np.inf,
                         forced_balance: float | None = None, size: ArrayLike | None = None,
                         min_size: float | None = None, mass: ArrayLike | None = None,
                         lengths: SparseMatrix | None = None, explore: float = 1.0,
                         one_hierarchy: bool = False, stop_rule: str = "skip",
-                        components: bool = False, near_tie: float = 0.0,
+                        near_tie: float = 0.0,
                         directions: int = 0) -> Hierarchy:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
@@ -173,7 +170,6 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     max_score : float, stopping threshold on ``ratio * sqrt(n_leaf)`` (auto mode).
     max_segments : int, cap of the automatic mode's count (the explored finer
         levels may go beyond it, up to 64).
-    warm_start : bool, start each child's eigensolve from the parent's ``y``.
     progress : callable(n_done, n_total), optional; ``n_total`` is None in automatic mode.
     balance : float, exponent of the generalised Cheeger ratio (1 = Cheeger).
     forced_score, forced_balance : float
@@ -205,7 +201,7 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     lengths : (n, n) sparse matrix, optional, the geometric length of each link
         (same pattern as ``adjacency``): every split then records its length and
         crease strength.
-    components, near_tie, directions : see :func:`~.bisection.best_cut`; ``near_tie``
+    near_tie, directions : see :func:`~.bisection.best_cut`; ``near_tie``
         also orders the leaves (``split_order="cheeger"``): of the cuts within
         ``near_tie`` of the cheapest, the one with the largest smaller side goes first.
 
@@ -226,10 +222,10 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                    min_size=min_faces if min_size is None else min_size,
                    forced_score=forced_score,
                    forced_balance=forced_balance if n_segments is not None or one_hierarchy
-                   else None, components=components, near_tie=near_tie,
+                   else None, near_tie=near_tie,
                    directions=directions)
     vol = node_volume(a, volume) if volume is not None else None
-    front = Frontier(a, area, vol, nf, rule, warm_start,
+    front = Frontier(a, area, vol, nf, rule,
                      size=None if size is None else np.asarray(size, np.float64),
                      mass=None if mass is None else np.asarray(mass, np.float64),
                      lengths=None if lengths is None else sp.csr_matrix(lengths, dtype=np.float64))

@@ -29,38 +29,7 @@ from .refine import merge_fragments, refine_boundaries
 from .reprs import ShortRepr
 
 __all__ = ["check_request", "FaceSignals", "face_signals", "similarity_graph", "SimilarityGraph",
-           "cut_hierarchy", "Postprocess", "smooth_face_values", "Stopwatch"]
-
-
-def smooth_face_values(values, adjacency, areas, rounds):
-    """Area-weighted averaging of per-face values over the dual graph.
-
-    Each round replaces a face's value by the area-weighted mean over the face
-    and its edge neighbours (a ``rounds``-ring neighbourhood in all).
-
-    Parameters
-    ----------
-    values : (n_faces, ...) float array
-    adjacency : FaceAdjacency
-    areas : (n_faces,) float array
-    rounds : int >= 0
-
-    Returns
-    -------
-    (n_faces, ...) float64 array.
-    """
-    x = np.asarray(values, np.float64)
-    if rounds <= 0:
-        return x.copy()
-    n = x.shape[0]
-    p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
-    w = sp.csr_matrix((np.ones(2 * p.size), (np.concatenate([p, q]), np.concatenate([q, p]))),
-                      shape=(n, n)) + sp.identity(n, format="csr")
-    w = w @ sp.diags(areas)
-    w = sp.diags(1.0 / np.asarray(w.sum(axis=1)).ravel()) @ w
-    for _ in range(int(rounds)):
-        x = w @ x
-    return x
+           "cut_hierarchy", "Postprocess", "Stopwatch"]
 
 
 def _edge_bend(field_, vertices, links):
@@ -176,10 +145,6 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params):
         fk1, fk2 = field.k1, field.k2
     else:
         fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
-    if params["curvature_smoothing"]:
-        fk = smooth_face_values(np.stack([fk1, fk2], axis=1), adj, areas,
-                                params["curvature_smoothing"])
-        fk1, fk2 = fk[:, 0], fk[:, 1]
     scale = shp.mesh_scale(v, f, areas)
     curv = shp.curvedness(fk1, fk2)
     flat = shp.flat_faces(curv, scale, params["flat_threshold"])
@@ -239,7 +204,7 @@ def similarity_graph(v, f, adj, areas, signals, params):
         (links.lengths[edge].mean() if edge.any() else 1.0)
     w = wt.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
-                        concavity=params["concavity"], convexity=params["convexity"],
+                        concavity=params["concavity"],
                         edge_length=params["edge_length"], length_unit=length_unit,
                         sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
                         sharp_line=params["sharp_line"] * scale,
@@ -275,7 +240,7 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
     # With one hierarchy for every count, both modes share that floor.
     smallest = params["min_fraction"] if n_segments is not None and not params["one_hierarchy"] \
         else max(params["min_fraction"], params["min_fragment_fraction"])
-    min_faces = max(int(params["min_faces"]), int(np.ceil(smallest * n_faces)), 1)
+    min_faces = max(int(np.ceil(smallest * n_faces)), 1)
     min_area = float(smallest)
     if n_segments is not None and (not params["one_hierarchy"] or n_segments * smallest > 0.5):
         # A requested count must stay reachable: parts may get as small as a
@@ -313,14 +278,14 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         n_vectors=int(params["n_vectors"]), solver=params["solver"], seed=seed,
         min_faces=min_faces, max_score=float(params["max_score"]),
         max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
-        normalize=bool(params["normalize_rows"]), warm_start=bool(params["warm_start"]),
+        normalize=bool(params["normalize_rows"]),
         progress=progress, node_faces=node_faces, balance=float(params["balance"]),
         forced_score=params["forced_score"], forced_balance=params["forced_balance"],
         size=g_area / cell if by_area else None,
         min_size=min_area * total_area / cell if by_area else None,
         mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
         stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]),
-        components=bool(params["components"]), near_tie=float(params["near_tie"]),
+        near_tie=float(params["near_tie"]),
         directions=int(params["directions"]))
     if coarse is not None:
         hier.face_map = coarse.groups

@@ -66,7 +66,7 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
 
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
-                 band_weight=0.1, concavity=0.0, convexity=0.0, edge_length=False,
+                 band_weight=0.1, concavity=0.0, edge_length=False,
                  normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
                  sharp_line=0.0, bend=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
@@ -82,8 +82,6 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     concavity : float >= 0
         Strength of the dihedral factor ``exp(-concavity * theta / pi)`` on
         concave edges of exterior angle ``theta``; 0 switches it off.
-    convexity : float >= 0
-        The same factor on convex edges (usually much weaker, or 0).
     edge_length : bool
         Multiply by the shared edge's length divided by ``length_unit``, so a
         cut's cost is its boundary length.
@@ -103,7 +101,7 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
 
     bend : (n_pairs,) float array, optional: a signed bend (radians) per link,
         e.g. the fixed-scale concave :meth:`~.surface_scale.CurvatureField.bend`;
-        the concavity and convexity factors then read the smaller (more
+        the concavity factor then reads the smaller (more
         concave) of it and the dihedral angle; NaN entries: the dihedral angle.
 
     Returns
@@ -116,13 +114,13 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     else:
         w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
     theta = None
-    if concavity or convexity:
+    if concavity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
         # The more concave of the edge's own angle and the given bend: a crease
         # on one sharp edge and the same crease spread over many small edges
         # both count (NaN: no bend for that link).
         bent = theta if bend is None else np.fmin(theta, bend)
-        scale = np.where(bent < 0, concavity, convexity)
+        scale = np.where(bent < 0, concavity, 0.0)  # convex edges keep their weight
         w = w * np.exp(-scale * np.abs(bent) / np.pi)
     if sharp_angle:
         sharp = sharp_creases(vertices, faces, links, np.radians(sharp_angle), normals=normals,
