@@ -183,13 +183,15 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
     small = np.minimum(vol_s, total - vol_s)
     if balance != 1.0:
         small = np.maximum(small, 0.0) ** balance * total ** (1.0 - balance)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(small > 0, cut / small, np.inf)
+    positive = small > 0
+    ratio = cut / np.where(positive, small, 1.0)  # (no errstate: it costs more than the sweep)
+    ratio[~positive] = np.inf
     m = max(1, int(min_side))
     if 2 * m > n:
         m = 1
-    t_idx = np.arange(1, n)
-    ratio = np.where((t_idx >= m) & (t_idx <= n - m), ratio, np.inf)
+    # Thresholds t = 1 .. n-1 at index t-1; sides below m nodes are not allowed.
+    ratio[: m - 1] = np.inf
+    ratio[n - m:] = np.inf
     best = int(np.argmin(ratio))
     t = best + 1
     mask = np.zeros(n, bool)

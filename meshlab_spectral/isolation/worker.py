@@ -10,6 +10,7 @@ pymeshlab's own types can abort the process that unpickles it.
 
 from __future__ import annotations
 
+import os
 import pickle
 import sys
 import time
@@ -70,6 +71,12 @@ def main(argv=None):
         serve(conn_in, conn_out)
     except KeyboardInterrupt:
         pass
+    conn_out.close()
+    # Every result is sent and nothing else is owed: skip the interpreter's teardown
+    # (unloading pymeshlab's plugins took a tenth of a second the parent waited for).
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":
