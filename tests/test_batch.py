@@ -259,3 +259,31 @@ def test_batch_threads_reach_each_segmentation(tmp_path, sample_path, monkeypatc
     batch.segment_file(str(src / "m0.ply"), [str(tmp_path / "x.seg")], batch.normalize_params(PARAMS),
                        threads=2)
     assert seen["apply"] == 2
+
+
+def test_batch_computes_no_finer_levels_and_writes_the_labels_a_segment_call_gives(
+        tmp_path, sample_path, monkeypatch):
+    # Oracle: the in-process call with the preset's exploration of finer levels; the
+    # batch's outputs (the chosen labels only) must not depend on whether it explored.
+    import meshlab_spectral as mls
+    import meshlab_spectral.runs.batch as batch
+    from meshlab_spectral.meshlab import fileio
+
+    ms = mls.load_meshset(sample_path)
+    full = mls.apply(ms, n_segments=None).segmentation
+    seen = {}
+    import meshlab_spectral.meshlab.filter as filt
+    real_apply = filt.apply
+
+    def spy_apply(*args, **kwargs):
+        res = real_apply(*args, **kwargs)
+        seen["levels"] = res.segmentation.n_levels
+        return res
+
+    out = tmp_path / "m.seg"
+    monkeypatch.setattr(filt, "apply", spy_apply)
+    rec = batch.segment_file(sample_path, [str(out)], batch.normalize_params({"n_segments": None}))
+    assert full.n_levels > full.n_segments, "the sample should have explored levels"
+    assert seen["levels"] == full.n_segments  # nothing past the chosen count
+    assert rec["n_segments"] == full.n_segments
+    assert np.array_equal(fileio.read_seg(str(out)), full.labels)

@@ -162,10 +162,15 @@ def _segment_file(path, outputs, params, threads=1):
 
     t = time.perf_counter()
     lm = load_mesh_file(path)
+    options = dict(params.get("options", {}))
+    # The outputs hold the chosen labels only: levels finer than the automatic count
+    # (``explore``) would be computed for nothing (a sixth of a batch's time); the
+    # labels do not depend on it. An explicit -o explore is kept.
+    options.setdefault("explore", 1.0)
     res = apply(lm.meshset, n_segments=params.get("n_segments"), preset=params["preset"],
                 curvature_method=params["curvature_method"], repair=params.get("repair", True),
                 seed=params.get("seed", 0), face_groups=lm.face_of_triangle, threads=threads,
-                **params.get("options", {}))
+                **options)
     written = []
     for out in outputs:
         if out.endswith(".seg"):
