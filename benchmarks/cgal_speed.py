@@ -104,9 +104,10 @@ def batch_wall(paths, cli, runs, tmp):
     for path in paths:
         shutil.copy(path, src)
     times = []
-    for i in range(runs):
-        times.append(wall([cli, "batch", src, os.path.join(tmp, f"batch_out{i}"), "--jobs", "1",
-                           "-q"]))
+    for _ in range(runs):
+        # A fresh output folder every time: into a used one, batch skips what is done.
+        times.append(wall([cli, "batch", src, tempfile.mkdtemp(prefix="batch_out", dir=tmp),
+                           "--jobs", "1", "-q"]))
     return float(np.median(times))
 
 
