@@ -148,3 +148,45 @@ def test_largest_piece_rule_leaves_both_sides_connected():
             assert connected_components(a[idx][:, idx], directed=False)[0] == 1
     # Two connected sides (a cap and the rest) are kept as they are.
     assert np.array_equal(out, masks[-1])
+
+
+def _refine_by_loops(a, labels, rounds):
+    """The documented rule, face by face: the oracle of refine_boundaries."""
+    a = sp.csr_matrix(a)
+    lab = np.asarray(labels, np.int64).copy()
+    n, k = lab.size, int(lab.max()) + 1
+    for _ in range(rounds):
+        want = {}
+        for i in range(n):
+            aff = {}
+            for e in range(a.indptr[i], a.indptr[i + 1]):
+                aff[lab[a.indices[e]]] = aff.get(lab[a.indices[e]], 0.0) + a.data[e]
+            others = [(w, l) for l, w in aff.items() if l != lab[i]]
+            if others:
+                w, l = max(others)  # the largest weight; of equal ones the larger label
+                if w - aff.get(lab[i], 0.0) > 0:
+                    want[i] = (w - aff.get(lab[i], 0.0), l)
+        if not want:
+            break
+        go = [i for i in want if not any(
+            j in want and (want[j][0] > want[i][0] or (want[j][0] == want[i][0] and j < i))
+            for j in a.indices[a.indptr[i]:a.indptr[i + 1]])]
+        sizes = np.bincount(lab, minlength=k)
+        leaving = np.bincount(lab[go], minlength=k) if go else np.zeros(k, np.int64)
+        moved = [i for i in go if sizes[lab[i]] > leaving[lab[i]]]
+        if not moved:
+            break
+        for i in moved:
+            lab[i] = want[i][1]
+    return lab
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_refine_boundaries_moves_exactly_the_faces_the_rule_says(seed):
+    rng = np.random.default_rng(seed)
+    v, f = synthetic.uv_sphere(1.0, 10, 14)
+    adj = dg.face_adjacency(f)
+    a = dg.similarity_matrix(adj, rng.uniform(0.2, 1.0, adj.pairs.shape[0]), len(f))
+    z = v[f].mean(axis=1)[:, 2]
+    labels = np.digitize(z + rng.normal(0, 0.15, z.size), [-0.3, 0.4])  # 3 noisy bands
+    assert np.array_equal(refine_boundaries(a, labels, 3), _refine_by_loops(a, labels, 3))

@@ -23,7 +23,10 @@ __all__ = ["label_affinity", "refine_boundaries", "merge_fragments"]
 
 
 def label_affinity(adjacency, labels, n_labels):
-    """Weight from every face to every segment, as a sparse (n_faces, n_labels) matrix."""
+    """Weight from faces to every segment, as a sparse (n_rows, n_labels) matrix.
+
+    ``adjacency`` is (n_rows, n_faces): the whole matrix, or some of its rows.
+    """
     n = labels.size
     onehot = sp.csr_matrix((np.ones(n), (np.arange(n), labels)), shape=(n, n_labels))
     return (sp.csr_matrix(adjacency) @ onehot).tocsr()
@@ -57,10 +60,18 @@ def refine_boundaries(adjacency, labels, rounds=3):
     n = lab.size
     coo_a = a.tocoo()
     for _ in range(int(rounds)):
-        aff = label_affinity(a, lab, k)
-        own = np.asarray(aff[np.arange(n), lab]).ravel()
+        # Only a face with a neighbour in another segment can move: the affinities of
+        # those rows alone (row slices of A, so each sum is taken in the same order as
+        # over the whole matrix) give the same moves at the cost of the boundary.
+        on_boundary = np.zeros(n, bool)
+        on_boundary[coo_a.row[lab[coo_a.row] != lab[coo_a.col]]] = True
+        boundary = np.flatnonzero(on_boundary)
+        if boundary.size == 0:
+            break
+        aff = label_affinity(a[boundary], lab, k)  # (boundary faces, k)
+        own = np.asarray(aff[np.arange(boundary.size), lab[boundary]]).ravel()
         coo = aff.tocoo()
-        other = coo.col != lab[coo.row]
+        other = coo.col != lab[boundary[coo.row]]
         if not other.any():
             break
         rows, cols, vals = coo.row[other], coo.col[other], coo.data[other]
@@ -69,6 +80,7 @@ def refine_boundaries(adjacency, labels, rounds=3):
         last = np.flatnonzero(np.append(rows[1:] != rows[:-1], True))
         cand_rows, cand_cols, cand_vals = rows[last], cols[last], vals[last]
         gain = cand_vals - own[cand_rows]
+        cand_rows = boundary[cand_rows]  # local rows -> faces (boundary is sorted)
         move = gain > 0
         if not move.any():
             break
