@@ -499,6 +499,12 @@ def test_labels_are_numbered_in_order_of_each_parts_first_face(sample_path):
     from meshlab_spectral.core.hierarchy import canonical_labels
 
     assert canonical_labels(np.array([7, 7, 3, 9, 3, 1])).tolist() == [0, 0, 1, 2, 1, 3]
+    # Both paths (small non-negative ids, and any other ids) against a dictionary oracle.
+    rng = np.random.default_rng(3)
+    for ids in (rng.integers(0, 40, 500), rng.integers(-5, 5, 300), rng.integers(0, 2**40, 50)):
+        seen: dict = {}
+        expected = [seen.setdefault(int(x), len(seen)) for x in ids]
+        assert canonical_labels(ids).tolist() == expected
     seg = mls.segment_meshset(mls.load_meshset(sample_path), 6)
     for k in (3, 6):
         labels = seg.labels_at(k)

@@ -171,6 +171,16 @@ class Hierarchy(ShortRepr):
 def canonical_labels(labels: ArrayLike) -> Labels:
     """Renumber labels 0..k-1 in order of each label's first face."""
     labels = np.asarray(labels)
+    n = labels.size
+    if n and labels.dtype.kind in "iu" and 0 <= labels.min() and labels.max() < 4 * n + 65536:
+        # Small non-negative ids (every caller's): each label's first face by a scatter,
+        # O(n) instead of np.unique's sort of every face (a tenth of a 1M-face level).
+        first_of = np.full(int(labels.max()) + 1, n, np.int64)
+        np.minimum.at(first_of, labels, np.arange(n))
+        present = np.flatnonzero(first_of < n)
+        rank_of = np.empty(first_of.size, np.int64)
+        rank_of[present[np.argsort(first_of[present], kind="stable")]] = np.arange(present.size)
+        return rank_of[labels]
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
     rank = np.empty(first.size, np.int64)
     rank[np.argsort(first, kind="stable")] = np.arange(first.size)
