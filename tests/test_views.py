@@ -352,3 +352,18 @@ def test_rendering_leaves_the_callers_polyscope_as_it_was(tmp_path, who):
     # nobody: polyscope was never initialised in the caller's process (drawn in a child);
     # caller: its up axis, window size and camera are what they were.
     assert state is (who == "caller")
+
+
+def test_the_pages_atoms_give_back_every_level_of_the_segmentation(chain_mesh):
+    # Oracle: labels_at(k) itself; the page stores each face's atom and per-level tables.
+    import meshlab_spectral as mls
+    from meshlab_spectral.views import html
+
+    seg = mls.segment_meshset(mls.load_meshset(str(chain_mesh)), 5)
+    atom, maps = html._levels(seg)
+    assert len(maps) == seg.n_levels
+    for k in range(1, seg.n_levels + 1):
+        assert np.array_equal(maps[k - 1][atom], seg.labels_at(k))
+    keys = np.random.default_rng(0).integers(0, 60, 400)
+    for ks in (keys, keys * 2**36):  # a small range (the table) and a wide one (a sort)
+        assert np.array_equal(html._sorted_rank(ks), np.unique(ks, return_inverse=True)[1])

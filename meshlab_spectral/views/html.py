@@ -106,11 +106,24 @@ def _levels(segmentation):
     levels = [np.asarray(segmentation.labels_at(k), np.int64)
               for k in range(1, segmentation.n_levels + 1)]
     for labels in levels:
-        _, atom = np.unique(atom * (int(labels.max()) + 1) + labels, return_inverse=True)
-        atom = atom.ravel()
+        atom = _sorted_rank(atom * (int(labels.max()) + 1) + labels)
     first = np.zeros(int(atom.max()) + 1, np.int64)
     first[atom[::-1]] = np.arange(atom.size)[::-1]  # a face of each atom
     return atom, [labels[first] for labels in levels]
+
+
+def _sorted_rank(keys):
+    """``np.unique(keys, return_inverse=True)[1]`` for non-negative int keys, shape (n,).
+
+    Keys of a small range (atoms x labels, here) are ranked by a table instead
+    of sorting every face: the same numbers, O(n).
+    """
+    span = int(keys.max()) + 1 if keys.size else 0
+    if span > 4 * keys.size + 65536:
+        return np.unique(keys, return_inverse=True)[1].ravel()
+    present = np.zeros(span, bool)
+    present[keys] = True
+    return (np.cumsum(present) - 1)[keys]
 
 
 def _small_ints(values):
