@@ -54,6 +54,9 @@ def entry():
     """The console script: ``sys.exit(main())``, the process being the command."""
     global _CONSOLE
     _CONSOLE = True
+    from ..isolation.heap import keep_freed_memory
+
+    keep_freed_memory()  # this process is the command's own
     code = main()
     # The interpreter's shutdown puts the default handlers back: a signal arriving then (the
     # second of two quick ones, delivered to any thread) killed the process by SIGINT after

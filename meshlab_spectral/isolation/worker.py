@@ -64,6 +64,9 @@ def serve(conn_in, conn_out):
 
 
 def main(argv=None):
+    from .heap import keep_freed_memory
+
+    keep_freed_memory()  # a worker process is the pool's own
     argv = sys.argv[1:] if argv is None else argv
     conn_in = Connection(int(argv[0]), writable=False)
     conn_out = Connection(int(argv[1]), readable=False)

@@ -1,0 +1,77 @@
+"""The package's own processes reuse freed heap memory (a big mesh's temporaries)."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc only")
+
+PROBE = """
+import resource, sys
+import numpy as np
+from meshlab_spectral.isolation.heap import keep_freed_memory
+changed = keep_freed_memory() if sys.argv[1] == "keep" else False
+np.ones(40 << 20, np.uint8)  # the first block faults in either case
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):
+    np.ones(40 << 20, np.uint8)  # 40 MiB: above the 32 MiB cap of glibc's mmap threshold
+print(changed, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def _faults(mode, **env):
+    out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True,
+                         env={**os.environ, **env}, check=True).stdout.split()
+    return out[0] == "True", int(out[1])
+
+
+def test_freed_blocks_are_reused_instead_of_faulted_in_again():
+    changed, kept = _faults("keep")
+    _, system = _faults("system")
+    assert changed
+    # Oracle: 20 fresh 40 MiB mappings fault their pages in again each time (hundreds of
+    # faults each, fewer with transparent huge pages); reused heap blocks do not.
+    assert system > 20 * 100 and kept < system / 10
+
+
+def test_the_allocator_is_left_alone_when_asked():
+    changed, faults = _faults("keep", MESHLAB_SPECTRAL_MALLOC="system")
+    assert not changed and faults > 20 * 100
+
+
+def _fault_count():
+    """Page faults of 20 allocations of 40 MiB, in whatever process runs it."""
+    import resource
+
+    import numpy as np
+
+    np.ones(40 << 20, np.uint8)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(20):
+        np.ones(40 << 20, np.uint8)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+def _calls(func, name):
+    import ast
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    return any(isinstance(n, ast.Call) and getattr(n.func, "id", None) == name
+               for n in ast.walk(tree))
+
+
+def test_only_the_packages_own_processes_change_the_allocator():
+    # A batch worker reuses freed blocks (measured inside it); the console entry point
+    # calls it; cli.main, which Python callers use in their own process, does not.
+    import meshlab_spectral.cli.process as process
+    from meshlab_spectral.isolation.pool import run_tasks
+
+    (result,) = run_tasks(_fault_count, [("probe", (), {})], jobs=1)
+    assert result.ok and result.value < 200, result
+    assert _calls(process.entry, "keep_freed_memory")
+    assert not _calls(process.main, "keep_freed_memory")
+    assert not _calls(process._main, "keep_freed_memory")
