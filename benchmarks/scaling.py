@@ -2,7 +2,8 @@
 
 Meshes: a PSB human refined with pymeshlab's midpoint subdivision (x4 faces per
 level) and numpy tori of matching sizes. Each (mesh, run) executes in a fresh
-process so its peak resident memory (VmHWM) is its own.
+process so its peak resident memory (VmHWM) is its own, with the C heap set up as
+the console command sets it (freed blocks reused: isolation/heap.py).
 
 Usage::
 
@@ -76,6 +77,8 @@ import json, resource, sys, time
 t_all = time.perf_counter(); c_all = time.process_time()
 import numpy as np
 sys.path.insert(0, sys.argv[4])
+from meshlab_spectral.isolation.heap import keep_freed_memory
+keep_freed_memory()  # as the console command and batch workers do in their own processes
 from meshlab_spectral.meshlab.filter import apply, load_meshset, save_meshset
 path, k, preset = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 t = time.perf_counter(); c = time.process_time()
