@@ -22,8 +22,13 @@ print(changed, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 
 
 def _faults(mode, **env):
+    # Without numpy's huge-page advice a fresh 40 MiB mapping faults in page by page; with
+    # it (or with transparent huge pages always on) in 2 MiB pages, and how many of those
+    # the kernel has depends on its memory at the time: so the checks below are ratios
+    # and "at least one fault per fresh mapping", never absolute counts.
+    env = {**os.environ, "NUMPY_MADVISE_HUGEPAGE": "0", **env}
     out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True,
-                         env={**os.environ, **env}, check=True).stdout.split()
+                         env=env, check=True).stdout.split()
     return out[0] == "True", int(out[1])
 
 
@@ -31,14 +36,15 @@ def test_freed_blocks_are_reused_instead_of_faulted_in_again():
     changed, kept = _faults("keep")
     _, system = _faults("system")
     assert changed
-    # Oracle: 20 fresh 40 MiB mappings fault their pages in again each time (hundreds of
-    # faults each, fewer with transparent huge pages); reused heap blocks do not.
-    assert system > 20 * 100 and kept < system / 10
+    # Oracle: 20 fresh 40 MiB mappings fault their pages in again each time; reused heap
+    # blocks do not.
+    assert system >= 20 and kept <= system / 10
 
 
 def test_the_allocator_is_left_alone_when_asked():
     changed, faults = _faults("keep", MESHLAB_SPECTRAL_MALLOC="system")
-    assert not changed and faults > 20 * 100
+    _, kept = _faults("keep")
+    assert not changed and faults >= 20 and kept <= faults / 10
 
 
 def _fault_count():
@@ -71,7 +77,8 @@ def test_only_the_packages_own_processes_change_the_allocator():
     from meshlab_spectral.isolation.pool import run_tasks
 
     (result,) = run_tasks(_fault_count, [("probe", (), {})], jobs=1)
-    assert result.ok and result.value < 200, result
+    _, system = _faults("system")
+    assert result.ok and result.value <= system / 10, (result, system)
     assert _calls(process.entry, "keep_freed_memory")
     assert not _calls(process.main, "keep_freed_memory")
     assert not _calls(process._main, "keep_freed_memory")
