@@ -50,7 +50,6 @@ OPTION_DOCS = {
     "speck_fraction": "components below this fraction of the area hold on to their nearest neighbour (never a part)",
     "coarsen": "solve on a graph coarsened to about this many aggregates (0 = off)",
     "coarsen_above": "coarsen only meshes with more faces than this",
-    "coarsen_by": "what the aggregates are equal in: faces (heavy-edge matching to a count) | area (no aggregate above 1.5x the mean area, so a finely meshed region gets no more of them; always so with volume=area)",
     "refine_rounds": "rounds of greedy boundary smoothing after the recursion (0 = off)",
     "min_fragment_fraction": "automatic mode: no part smaller than this fraction of the area (faces with volume=degree)",
     "one_hierarchy": "one hierarchy for every count: natural cuts first, then forced ones; the automatic mode stops at the first split that is not natural (stop_rule is not read), and a count K gives exactly its level K",
@@ -90,7 +89,6 @@ _PRESETS = {
         speck_fraction=0.01,
         coarsen=0,
         coarsen_above=0,
-        coarsen_by="faces",
         refine_rounds=0,
         min_fragment_fraction=0.0,
         explore=1.0,
@@ -146,13 +144,6 @@ _PRESETS["default"] = dict(
     # at about half the time, and its cost no longer grows with the number of faces.
     coarsen=3000,
     coarsen_above=5000,
-    # Aggregates of about equal area, not equal triangle count: a finely meshed region
-    # gets no more of them than a coarse one of the same size. Chosen on the tuning half
-    # by the mean 1-RI over the originals and their four re-triangulations (0.112 ->
-    # 0.109; held-out 0.102 -> 0.100; automatic mode 0.118 -> 0.116). Measured worse:
-    # the 22 unevenly meshed originals 0.162 -> 0.168, decimated copies changing parts
-    # 16 -> 18 % (docs/results.md "Parts that follow the shape").
-    coarsen_by="area",
     # Real-world meshes: non-manifold fans, nearby components and specks are
     # linked (docs/real-meshes.md); no development model has any.
     link_components=True,
@@ -285,7 +276,6 @@ _CHECKS = {
     "speck_fraction": _number(0, 0.5),
     "coarsen": _number(0, integer=True),
     "coarsen_above": _number(0, integer=True),
-    "coarsen_by": _choice("faces", "area"),
     "refine_rounds": _number(0, integer=True),
     "min_fragment_fraction": _number(0, 0.5),
     "explore": _number(1),
