@@ -50,6 +50,7 @@ OPTION_DOCS = {
     "speck_fraction": "components below this fraction of the area hold on to their nearest neighbour (never a part)",
     "coarsen": "solve on a graph coarsened to about this many aggregates (0 = off)",
     "coarsen_above": "coarsen only meshes with more faces than this",
+    "coarsen_by": "what the aggregates are equal in: faces (heavy-edge matching to a count) | area (no aggregate above 1.5x the mean area, so a finely meshed region gets no more of them; always so with volume=area)",
     "refine_rounds": "rounds of greedy boundary smoothing after the recursion (0 = off)",
     "min_fragment_fraction": "automatic mode: no part smaller than this fraction of the area (faces with volume=degree)",
     "one_hierarchy": "one hierarchy for every count: natural cuts first, then forced ones; the automatic mode stops at the first split that is not natural (stop_rule is not read), and a count K gives exactly its level K",
@@ -89,6 +90,7 @@ _PRESETS = {
         speck_fraction=0.01,
         coarsen=0,
         coarsen_above=0,
+        coarsen_by="faces",
         refine_rounds=0,
         min_fragment_fraction=0.0,
         explore=1.0,
@@ -183,7 +185,8 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: region is refined (local copies: 15 % of models change parts, default 29 %),
 #: worse on the originals (0.105 vs 0.101); automatic mode 0.143 vs 0.118.
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
-                           volume="area", one_hierarchy=True, forced_score=0.2)
+                           volume="area", one_hierarchy=True, forced_score=0.2,
+                           coarsen_by="area")  # (volume="area" implies it; stated here)
 
 #: Read-only: a preset's values never change at run time (``paper`` never
 #: changes at all); pass options to override them.
@@ -276,6 +279,7 @@ _CHECKS = {
     "speck_fraction": _number(0, 0.5),
     "coarsen": _number(0, integer=True),
     "coarsen_above": _number(0, integer=True),
+    "coarsen_by": _choice("faces", "area"),
     "refine_rounds": _number(0, integer=True),
     "min_fragment_fraction": _number(0, 0.5),
     "explore": _number(1),

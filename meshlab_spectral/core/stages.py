@@ -267,7 +267,8 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
     if params["coarsen"] and n_faces > params["coarsen_above"] \
             and (n_segments is None or n_segments * 10 <= params["coarsen"]):
         vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
-        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]), equal_area=by_area)
+        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]),
+                               equal_area=by_area or params["coarsen_by"] == "area")
         graph, g_area, g_volume = coarse.adjacency, coarse.area, coarse.volume
         plain = aggregate_graph(plain, coarse.groups, graph.shape[0])
         node_faces = np.bincount(coarse.groups, weights=base_faces,
