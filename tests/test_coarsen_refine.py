@@ -58,12 +58,17 @@ def test_refine_counterexample_path_with_weights_1_5_1():
     assert _cut(w, out) == 1.0 and len(set(out)) == 2
 
 
+def _sphere_with_random_weights(rng, n_around, low, high):
+    """A UV sphere's dual graph with uniform random similarity weights in [low, high)."""
+    v, f = synthetic.uv_sphere(1.0, 10, n_around)
+    adj = dg.face_adjacency(f)
+    return v, f, dg.similarity_matrix(adj, rng.uniform(low, high, adj.pairs.shape[0]), len(f))
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_refine_never_increases_the_cut_on_random_graphs(seed):
     rng = np.random.default_rng(seed)
-    v, f = synthetic.uv_sphere(1.0, 10, 12)
-    adj = dg.face_adjacency(f)
-    a = dg.similarity_matrix(adj, rng.uniform(0.01, 5.0, adj.pairs.shape[0]), len(f))
+    v, f, a = _sphere_with_random_weights(rng, 12, 0.01, 5.0)
     lab = rng.integers(0, 4, len(f))
     before = _cut(a, lab)
     for rounds in (1, 2, 5):
@@ -184,9 +189,7 @@ def _refine_by_loops(a, labels, rounds):
 @pytest.mark.parametrize("seed", range(4))
 def test_refine_boundaries_moves_exactly_the_faces_the_rule_says(seed):
     rng = np.random.default_rng(seed)
-    v, f = synthetic.uv_sphere(1.0, 10, 14)
-    adj = dg.face_adjacency(f)
-    a = dg.similarity_matrix(adj, rng.uniform(0.2, 1.0, adj.pairs.shape[0]), len(f))
+    v, f, a = _sphere_with_random_weights(rng, 14, 0.2, 1.0)
     z = v[f].mean(axis=1)[:, 2]
     labels = np.digitize(z + rng.normal(0, 0.15, z.size), [-0.3, 0.4])  # 3 noisy bands
     assert np.array_equal(refine_boundaries(a, labels, 3), _refine_by_loops(a, labels, 3))
