@@ -173,3 +173,31 @@ def test_the_result_keeps_the_inputs_up_axis(tmp_path):
     again = run("segment", "o.ply", "z.ply", cwd=tmp_path)  # a PLY in: its own axis goes on
     assert again.returncode == 0 and up_axis_for(tmp_path / "z.ply") == "y"
     assert up_axis_for(tmp_path / "in" / "chain.obj") == "y"
+
+
+def test_segment_computes_finer_levels_only_when_an_output_reads_them(sample_path, tmp_path,
+                                                                        monkeypatch):
+    # Oracle: the same command with --json (whose tree holds the finer levels): the labels
+    # written without it are those of the automatic level, and only --json/--levels explore.
+    import meshlab_spectral.meshlab.filter as filt
+    from meshlab_spectral.cli import main
+    from meshlab_spectral.meshlab import fileio
+
+    seen = []
+    real_apply = filt.apply
+
+    def spy_apply(*args, **kwargs):
+        res = real_apply(*args, **kwargs)
+        seen.append(res.segmentation.n_levels - res.segmentation.n_segments)
+        return res
+
+    monkeypatch.setattr(filt, "apply", spy_apply)
+    plain, tree = tmp_path / "a.seg", tmp_path / "b.seg"
+    assert main(["segment", sample_path, str(tmp_path / "a.ply"), "--seg", str(plain), "-q"]) == 0
+    assert main(["segment", sample_path, str(tmp_path / "b.ply"), "--seg", str(tree), "--json",
+                 str(tmp_path / "b.json"), "-q"]) == 0
+    assert main(["segment", sample_path, str(tmp_path / "c.ply"), "--levels", "all", "-q"]) == 0
+    assert seen[0] == 0 and seen[1] > 0 and seen[2] > 0
+    assert np.array_equal(fileio.read_seg(str(plain)), fileio.read_seg(str(tree)))
+    levels = json.load(open(tmp_path / "b.json"))["tree"]["levels"]
+    assert levels > json.load(open(tmp_path / "b.json"))["tree"]["chosen"]

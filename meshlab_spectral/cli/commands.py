@@ -41,10 +41,15 @@ def cmd_segment(args):
         log.info("%s: %s", args.input, note)
     prog = Progress(f"segmenting {os.path.basename(args.input)}", enabled=not args.quiet)
     t = time.perf_counter()
+    kwargs = _segment_kwargs(args)
+    if not args.levels and not json_path:
+        # Only the chosen labels are written: levels past the automatic count would be
+        # computed for nothing (an explicit -o explore is kept). The same files either way.
+        kwargs.setdefault("explore", 1.0)
     with _quiet_fds(args.quiet):
         res = apply(lm.meshset, n_segments=args.segments, progress=prog,
                     face_groups=lm.face_of_triangle, name=args.input,
-                    split_layers=bool(args.parts), **_segment_kwargs(args))
+                    split_layers=bool(args.parts), **kwargs)
     prog.close()
     seg = res.segmentation
     ms = lm.meshset
