@@ -33,7 +33,6 @@ class Candidate(ShortRepr):
     score : float, the stopping statistic ``ratio * sqrt(leaf size)``.
     cut : float, weight of the cut edges.
     kind : "cut", "forced", "component" or "none".
-    y : (n_leaf_nodes,) float array, the sweep weight (warm start of the children).
     fallback : a cut rejected for its too small side, used only when nothing
         else can be split and a count must be reached.
     length, crease : see :class:`Split`.
@@ -44,7 +43,6 @@ class Candidate(ShortRepr):
     score: float
     cut: float
     kind: str
-    y: np.ndarray | None = None
     fallback: np.ndarray | None = None
     length: float = float("nan")
     crease: float = float("nan")
@@ -90,12 +88,13 @@ class CutRule:
             return NO_CUT
         min_side = max(1, int(np.ceil(self.min_size * area.size / leaf_size)))
         t_wall, t_cpu = time.perf_counter(), time.process_time()
-        mask, ratio, cut, y, forced = best_cut(
+        mask, ratio, cut, _, forced = best_cut(
             sub, n_vectors=self.n_vectors, solver=self.solver, seed=self.seed, volume=volume,
             area=area, min_side=min_side, multi_sweep=self.multi_sweep,
             normalize=self.normalize, balance=self.balance,
             forced_ratio=self.forced_score / np.sqrt(leaf_size),
-            forced_balance=self.forced_balance, mass=mass, near_tie=self.near_tie, directions=self.directions)
+            forced_balance=self.forced_balance, mass=mass, near_tie=self.near_tie,
+            directions=self.directions)
         timer[0] += time.perf_counter() - t_wall
         timer[1] += time.process_time() - t_cpu
         small = min(size[mask].sum(), size[~mask].sum())
@@ -103,7 +102,7 @@ class CutRule:
         if small < self.min_size:
             fallback, mask = mask, None
         return Candidate(mask, ratio, ratio * np.sqrt(leaf_size), cut,
-                         "forced" if forced else "cut", y, fallback)
+                         "forced" if forced else "cut", fallback)
 
 
 def _largest_piece_rule(adj, mask, area, edges=None):
