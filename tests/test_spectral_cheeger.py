@@ -81,6 +81,8 @@ def test_a_prepared_sweep_graph_counts_each_edge_once_with_its_volume(seed):
     assert cheeger_ratio(a, res.mask, vol) == pytest.approx(res.ratio)
     with pytest.raises(ValueError, match="10 nodes, y has 9"):
         cheeger_sweep(graph, y[:9])
+    with pytest.raises(ValueError, match="has its volumes already"):
+        cheeger_sweep(graph, y, volume=vol)
 
 
 @pytest.mark.parametrize("solver", ["dense", "eigsh", "lobpcg"])

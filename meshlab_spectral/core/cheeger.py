@@ -69,11 +69,6 @@ class SweepGraph(ShortRepr):
     weight: np.ndarray
     volume: np.ndarray
 
-    @property
-    def shape(self) -> tuple:
-        """``(n, n)``, as for the matrix it was built from."""
-        return (self.volume.shape[0], self.volume.shape[0])
-
 
 def sweep_graph(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> SweepGraph:
     """The edges (each once) and node volumes of ``adjacency``, for repeated sweeps.
@@ -91,9 +86,9 @@ def sweep_graph(adjacency: SparseMatrix, volume: ArrayLike | None = None) -> Swe
     if not a.has_canonical_format:  # sorted, each entry once (as sp.triu gives); not in place
         a = a.copy()
         a.sum_duplicates()
-    row = np.repeat(np.arange(a.shape[0], dtype=a.indices.dtype), np.diff(a.indptr))
-    upper = a.indices > row
-    return SweepGraph(row=row[upper], col=a.indices[upper], weight=a.data[upper],
+    coo = a.tocoo()  # row-major, as the CSR arrays are
+    upper = coo.col > coo.row
+    return SweepGraph(row=coo.row[upper], col=coo.col[upper], weight=coo.data[upper],
                       volume=node_volume(a, volume))
 
 
@@ -164,7 +159,12 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
     n = y.shape[0]
     if n < 2:
         raise ValueError(f"cannot cut a graph of {n} node(s)")
-    graph = adjacency if isinstance(adjacency, SweepGraph) else sweep_graph(adjacency, volume)
+    if isinstance(adjacency, SweepGraph):
+        if volume is not None:
+            raise ValueError("a SweepGraph has its volumes already: pass them to sweep_graph")
+        graph = adjacency
+    else:
+        graph = sweep_graph(adjacency, volume)
     vol = graph.volume
     if vol.shape != (n,):
         raise ValueError(f"the graph has {vol.shape[0]} nodes, y has {n}")

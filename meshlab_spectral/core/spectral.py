@@ -146,11 +146,12 @@ def _scaled_laplacian(a, dinv, diagonal):
     at a third of their cost: it runs for every part of the recursion.
     """
     n = a.shape[0]
-    row = np.repeat(np.arange(n, dtype=a.indices.dtype), np.diff(a.indptr))
-    off = -((dinv[row] * a.data) * dinv[a.indices])
+    coo = a.tocoo()  # row-major, as the CSR arrays are
+    off = -((dinv[coo.row] * coo.data) * dinv[coo.col])
     kept = off != 0
-    rows = np.concatenate([row[kept], np.arange(n, dtype=row.dtype)])
-    cols = np.concatenate([a.indices[kept], np.arange(n, dtype=row.dtype)])
+    diag = np.arange(n, dtype=coo.row.dtype)
+    rows = np.concatenate([coo.row[kept], diag])
+    cols = np.concatenate([coo.col[kept], diag])
     return sp.csc_matrix((np.concatenate([off[kept], diagonal]), (rows, cols)), shape=(n, n))
 
 
@@ -186,8 +187,7 @@ def _dense(lap, k):
     the 19 meshes of benchmarks/cgal_speed.py a third of the time of the full
     decomposition, the eigenvectors within 2e-13 of it.
     """
-    vals, vecs = scipy.linalg.eigh(lap.toarray(), subset_by_index=(0, k - 1), driver="evx")
-    return vals, vecs
+    return scipy.linalg.eigh(lap.toarray(), subset_by_index=(0, k - 1), driver="evx")
 
 
 def _lobpcg(lap, m, k, rng, tol, initial):
