@@ -99,6 +99,26 @@ def test_embedding_solves_generalized_problem(solver):
     assert np.allclose(u[:, 0], u[0, 0])  # first vector is constant
 
 
+@pytest.mark.parametrize("solver", ["dense", "eigsh"])
+@pytest.mark.parametrize("with_mass", [False, True])
+def test_embedding_solves_the_problem_with_uneven_degrees_and_masses(solver, with_mass):
+    # Random weights (degrees differ from node to node, so a wrongly scaled Laplacian
+    # shows) and a random mass; oracle: LAPACK's generalized solver on L u = lambda M u.
+    rng = np.random.default_rng(1)
+    v, f = synthetic.uv_sphere(1.0, 14, 18)
+    adj = dg.face_adjacency(f)
+    a = dg.similarity_matrix(adj, rng.uniform(0.1, 2.0, adj.pairs.shape[0]), len(f))
+    n = a.shape[0]
+    d = np.asarray(a.sum(axis=1)).ravel()
+    mass = rng.uniform(0.5, 2.0, n) if with_mass else None
+    m = d if mass is None else mass * (d.sum() / mass.sum())
+    vals, u = spectral_embedding(a, 3, solver=solver, seed=0, mass=mass)
+    lap = (sp.diags(d) - a).toarray()
+    ref = scipy.linalg.eigh(lap, np.diag(m), eigvals_only=True, subset_by_index=[0, 2])
+    assert np.allclose(vals, ref, atol=1e-8)
+    assert np.abs(lap @ u - (m[:, None] * u) * vals).max() < 1e-6
+
+
 def test_embedding_is_deterministic_bit_for_bit():
     a = mesh_graph(30, 40)
     _, u1 = spectral_embedding(a, 3, solver="eigsh", seed=3)
