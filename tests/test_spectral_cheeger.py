@@ -218,3 +218,71 @@ def test_best_cut_sweeps_the_directions_it_is_given(monkeypatch):
     expected = [emb[:, 1], emb[:, 2]] + [emb[:, 1:] @ u for u in sweep_directions(5, 2)]
     assert len(swept) == len(expected)
     assert all(np.allclose(y, e) for y, e in zip(swept, expected))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sweep_keeps_the_smallest_part_in_node_sizes_not_node_counts(seed):
+    # Nodes of unequal size (faces per aggregate, or area): a threshold is allowed
+    # only when both sides weigh at least min_size. Oracle: every threshold by hand.
+    rng = np.random.default_rng(seed)
+    a = random_graph(10, 0.5, seed)
+    y = rng.normal(size=10)
+    size = rng.uniform(0.05, 2.0, 10)
+    min_size = 0.3 * size.sum()
+    res = cheeger_sweep(a, y, size=size, min_size=min_size)
+    order = np.argsort(y, kind="stable")
+    allowed = []
+    for t in range(1, 10):
+        mask = np.isin(np.arange(10), order[:t])
+        if min(size[mask].sum(), size[~mask].sum()) >= min_size:
+            allowed.append(cheeger_ratio(a, mask))
+    assert allowed, "the oracle needs at least one allowed threshold"
+    assert res.ratio == pytest.approx(min(allowed))
+    assert min(size[res.mask].sum(), size[~res.mask].sum()) >= min_size
+
+
+def test_a_light_node_behind_a_weak_edge_is_not_a_part_however_many_nodes_it_has():
+    # A path whose first node hangs on by a weak edge (a speck behind a sharp
+    # crease) and weighs 0.1 (a finely meshed, tiny area): one node passes any
+    # node-count floor, its size does not.
+    n = 10
+    w = np.zeros((n, n))
+    for i in range(n - 1):
+        w[i, i + 1] = w[i + 1, i] = 0.01 if i == 0 else 1.0
+    a = sp.csr_matrix(w)
+    size = np.ones(n)
+    size[0] = 0.1
+    y = np.arange(n, dtype=float)
+    # Area volumes and a balance that favours small pieces (as forced cuts use).
+    free = cheeger_sweep(a, y, volume=size, balance=0.2)
+    assert free.mask.sum() in (1, n - 1)  # without sizes: the speck
+    res = cheeger_sweep(a, y, volume=size, balance=0.2, size=size, min_size=1.0)
+    assert min(size[res.mask].sum(), size[~res.mask].sum()) >= 1.0
+
+
+def test_first_valid_takes_the_next_cut_when_connecting_the_sides_leaves_one_too_small():
+    from meshlab_spectral.core.bisection import first_valid
+    from meshlab_spectral.core.cheeger import SweepCut
+
+    size = np.ones(6)
+
+    def cut(nodes, ratio):
+        mask = np.isin(np.arange(6), nodes)
+        return SweepCut(mask=mask, ratio=ratio, cut=1.0, volume=(1.0, 1.0), threshold=0.0), ratio
+
+    # The preferred cut has 2 nodes on its side, but one of them is a piece that the
+    # connectivity rule moves over (here: node 5 always goes to the other side).
+    def connect(mask):
+        out = mask.copy()
+        out[5] = False
+        return out
+
+    best, second = cut([4, 5], 0.1), cut([0, 1, 2], 0.2)
+    sweep, y, mask = first_valid([best, second], connect, size, min_size=2.0)
+    assert y == 0.2 and mask.tolist() == [True, True, True, False, False, False]
+    # Without a size floor the preferred cut stays, made connected.
+    sweep, y, mask = first_valid([best, second], connect, None, 0.0)
+    assert y == 0.1 and mask.sum() == 1
+    # When no cut keeps the floor, the preferred one (the caller then rejects it).
+    sweep, y, mask = first_valid([best], connect, size, min_size=2.0)
+    assert y == 0.1

@@ -94,7 +94,8 @@ class CutRule:
             normalize=self.normalize, balance=self.balance,
             forced_ratio=self.forced_score / np.sqrt(leaf_size),
             forced_balance=self.forced_balance, mass=mass, near_tie=self.near_tie,
-            directions=self.directions)
+            directions=self.directions, size=size,
+            min_size=self.min_size)
         timer[0] += time.perf_counter() - t_wall
         timer[1] += time.process_time() - t_cpu
         small = min(size[mask].sum(), size[~mask].sum())
@@ -153,9 +154,53 @@ def sweep_directions(count, dim):
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def _ranked_sweeps(graph, columns, balance, min_side, size, min_size, near_tie):
+    """Every column's best sweep cut with its column, in the order they are preferred:
+    lowest ratio first (the first column of equal ratios), or with ``near_tie`` the
+    tied cut with the largest smaller side first."""
+    found = [(cheeger_sweep(graph, y, min_side=min_side, balance=balance, size=size,
+                            min_size=min_size), y) for y in columns]
+    order = sorted(range(len(found)), key=lambda i: (found[i][0].ratio, i))
+    lowest = found[order[0]][0].ratio
+    if near_tie and np.isfinite(lowest):
+        tied = [i for i in order if found[i][0].ratio <= lowest * (1 + near_tie)]
+        pick = max(tied, key=lambda i: (min(found[i][0].volume), -found[i][0].ratio))
+        order.remove(pick)
+        order.insert(0, pick)
+    return [found[i] for i in order]
+
+
+def first_valid(sweeps, connect, size=None, min_size=0.0):
+    """The first preferred sweep whose sides, once made connected, both keep ``min_size``.
+
+    Making the sides connected moves every piece of a side but its largest to
+    the other side, which can leave a thin side below the smallest part (a
+    finely meshed speck held by a sharp crease was the whole cut of a hand):
+    the next column's cut is taken then, rather than none.
+
+    Parameters
+    ----------
+    sweeps : list of (SweepCut, y) pairs, preferred first (non-empty).
+    connect : callable(mask) -> mask, the connectivity rule.
+    size : (n,) float array or None, and min_size : float, as in :func:`best_cut`.
+
+    Returns
+    -------
+    (SweepCut, y, mask): the chosen sweep, its column and its connected mask; the
+    first sweep when no sweep keeps ``min_size``.
+    """
+    for sweep, y in sweeps:
+        mask = connect(sweep.mask)
+        if size is None or min_size <= 0 or min(size[mask].sum(), size[~mask].sum()) >= min_size:
+            return sweep, y, mask
+    sweep, y = sweeps[0]
+    return sweep, y, connect(sweep.mask)
+
+
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
              min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
-             forced_ratio=np.inf, forced_balance=None, mass=None, near_tie=0.0, directions=0):
+             forced_ratio=np.inf, forced_balance=None, mass=None, near_tie=0.0, directions=0,
+             size=None, min_size=0.0):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -188,6 +233,9 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         every part). Eigenvectors of nearly equal eigenvalues turn freely within
         their span when the mesh changes a little; the best cut over many
         directions of the span does not depend on how they turned.
+    size : (n,) float array, optional, and min_size : float
+        Neither side of a swept cut may weigh less than ``min_size`` in
+        ``size`` (faces, or area), on top of ``min_side`` nodes.
 
     Returns
     -------
@@ -214,23 +262,18 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
 
     graph = sweep_graph(adjacency, volume)  # once for every column and both exponents
 
-    def sweep_columns(p):
-        found = []
-        for y in columns:
-            found.append((cheeger_sweep(graph, y, min_side=min_side, balance=p), y))
-        lowest = min(found, key=lambda c: c[0].ratio)  # the first of equal ratios
-        if near_tie and np.isfinite(lowest[0].ratio):
-            tied = [c for c in found if c[0].ratio <= lowest[0].ratio * (1 + near_tie)]
-            return max(tied, key=lambda c: (min(c[0].volume), -c[0].ratio))
-        return lowest
+    def connected(sweep_mask):
+        mask = _largest_piece_rule(adjacency, sweep_mask, area, edges=(graph.row, graph.col))
+        return sweep_mask if mask.all() or not mask.any() else mask
 
-    sweep, y = sweep_columns(balance)
+    def choose(p):
+        sweeps = _ranked_sweeps(graph, columns, p, min_side, size, min_size, near_tie)
+        return first_valid(sweeps, connected, size, min_size)
+
+    sweep, y, mask = choose(balance)
     forced = forced_balance is not None and sweep.ratio > forced_ratio
     if forced:
-        sweep, y = sweep_columns(forced_balance)
-    mask = _largest_piece_rule(adjacency, sweep.mask, area, edges=(graph.row, graph.col))
-    if mask.all() or not mask.any():
-        mask = sweep.mask
+        sweep, y, mask = choose(forced_balance)
     if mask is sweep.mask and not forced:
         return mask, sweep.ratio, sweep.cut, y, forced
     return (mask, cheeger_ratio(adjacency, mask, volume, balance), cut_weight(adjacency, mask),

@@ -135,7 +135,8 @@ def cheeger_ratio(adjacency: SparseMatrix, mask: ArrayLike, volume: ArrayLike | 
 
 
 def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | None = None,
-                  min_side: int = 1, balance: float = 1.0) -> SweepCut:
+                  min_side: int = 1, balance: float = 1.0, size: ArrayLike | None = None,
+                  min_size: float = 0.0) -> SweepCut:
     """Minimise the normalized Cheeger ratio over the threshold sets of ``y``.
 
     Parameters
@@ -150,6 +151,10 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
         ``cut / (min(vol S, vol S^c)**p * vol(V)**(1 - p))``; 1 is the
         normalized Cheeger ratio, smaller values penalise small sides less
         (so small appendages with cheap boundaries can be cut off).
+    size : (n,) float array, optional, what each node weighs for ``min_size``
+        (faces per aggregate, or area).
+    min_size : float, smallest total ``size`` allowed on either side (with
+        ``size``; on top of ``min_side``).
 
     Returns
     -------
@@ -192,6 +197,12 @@ def cheeger_sweep(adjacency: SparseMatrix, y: ArrayLike, volume: ArrayLike | Non
     # Thresholds t = 1 .. n-1 at index t-1; sides below m nodes are not allowed.
     ratio[: m - 1] = np.inf
     ratio[n - m:] = np.inf
+    if size is not None and min_size > 0:
+        weigh = np.asarray(size, np.float64)
+        size_s = np.cumsum(weigh[order])[: n - 1]
+        small_size = np.minimum(size_s, weigh.sum() - size_s)
+        if np.any(small_size >= min_size):  # else: the node-count rule alone
+            ratio[small_size < min_size] = np.inf
     best = int(np.argmin(ratio))
     t = best + 1
     mask = np.zeros(n, bool)
