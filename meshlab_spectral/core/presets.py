@@ -181,9 +181,9 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: also read over 0.6 %, parts weighed by area with equal-area aggregates, and
 #: one hierarchy (-k K is level K of the automatic run). Measured on the 190
 #: development models at the target k: the best mean over the originals and
-#: their four re-triangulations (0.104, default 0.107) and far steadier where one
-#: region is refined (local copies: 15 % of models change parts, default 29 %),
-#: worse on the originals (0.105 vs 0.101); automatic mode 0.143 vs 0.118.
+#: their four re-triangulations (0.099, default 0.105), as good on the originals
+#: (0.099 both) and far steadier where one region is refined (local copies: 11 %
+#: of models change parts, default 29 %); automatic mode 0.123 vs 0.117.
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
                            volume="area", one_hierarchy=True, forced_score=0.2,
                            coarsen_by="area")  # (volume="area" implies it; stated here)
