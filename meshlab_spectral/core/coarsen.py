@@ -105,17 +105,32 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     """
     coo = sp.coo_matrix(adjacency)
     n = adjacency.shape[0]
-    norm = coo.data / np.sqrt(volume[coo.row] * volume[coo.col])
+    # The per-entry arrays are computed in place (one entry per link, two per
+    # edge: on a 10M-face mesh each is 240 MB); the values are those of the
+    # plain expressions in the comments.
+    norm = volume[coo.row]
+    norm *= volume[coo.col]
+    np.sqrt(norm, out=norm)
+    np.divide(coo.data, norm, out=norm)  # data / sqrt(vol_row * vol_col)
     # Deterministic tie-break, symmetric in (i, j): every edge then has one
     # priority seen from both ends, so locally best edges are mutual and the
     # passes converge to a near-maximal matching even on regular meshes.
-    lo = np.minimum(coo.row, coo.col).astype(np.int64)
+    h = np.minimum(coo.row, coo.col).astype(np.int64)
+    h *= 2654435761
     hi = np.maximum(coo.row, coo.col).astype(np.int64)
-    h = ((lo * 2654435761) ^ (hi * 40503)) % 1000003
+    hi *= 40503
+    h ^= hi
+    del hi
+    h %= 1000003  # ((lo * 2654435761) ^ (hi * 40503)) % 1000003
     # Weights within 25 % of each other count as equal and the hash decides:
     # smoothly varying weights would otherwise make every node point "uphill"
     # and few choices would be mutual. Much weaker (concave) edges still lose.
-    norm = np.floor(np.log(np.maximum(norm, 1e-300)) / np.log(1.25)) + h / 1000003.0
+    np.maximum(norm, 1e-300, out=norm)
+    np.log(norm, out=norm)
+    norm /= np.log(1.25)
+    np.floor(norm, out=norm)
+    norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
+    del h
     idx = np.arange(n)
     partner = np.full(n, -1, np.int64)
     allowed = np.ones(coo.row.size, bool) if max_area is None else \

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from .chunks import by_rows
 from .reprs import ShortRepr
 
 if TYPE_CHECKING:
@@ -114,9 +115,14 @@ def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Unit face normals (right-hand rule), shape (n_faces, 3)."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(length > 0, length, 1.0)
+
+    def normal(rows):
+        g = f[rows]
+        n = np.cross(v[g[:, 1]] - v[g[:, 0]], v[g[:, 2]] - v[g[:, 0]])
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        return n / np.where(length > 0, length, 1.0)
+
+    return by_rows(normal, f.shape[0])
 
 
 def dihedral_angles(vertices, faces, adjacency, normals=None):
@@ -141,15 +147,18 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     if normals is None:
         normals = face_normals(v, f)
     pairs = adjacency.pairs if hasattr(adjacency, "pairs") else np.asarray(adjacency)
-    p, q = pairs[:, 0], pairs[:, 1]
-    n1, n2 = normals[p], normals[q]
-    cos = np.clip((n1 * n2).sum(axis=1), -1.0, 1.0)
-    angle = np.arccos(cos)
     # Convex when the other face's centroid lies behind this face's plane (centroids
     # once per face, not once per pair: the same values, a third of the work).
-    centers = v[f].mean(axis=1)
-    side = ((centers[q] - centers[p]) * n1).sum(axis=1)
-    return np.where(side > 0, -angle, angle)
+    centers = by_rows(lambda rows: v[f[rows]].mean(axis=1), f.shape[0])
+
+    def signed_angle(rows):
+        p, q = pairs[rows, 0], pairs[rows, 1]
+        n1, n2 = normals[p], normals[q]
+        angle = np.arccos(np.clip((n1 * n2).sum(axis=1), -1.0, 1.0))
+        side = ((centers[q] - centers[p]) * n1).sum(axis=1)
+        return np.where(side > 0, -angle, angle)
+
+    return by_rows(signed_angle, pairs.shape[0])
 
 
 #: Kinds of :class:`FaceLinks`.
@@ -319,7 +328,10 @@ def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, 
     repeated pairs add up).
     """
     p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
-    rows = np.concatenate([p, q])
-    cols = np.concatenate([q, p])
-    data = np.concatenate([weights, weights]).astype(np.float64)
+    # Indices made in the dtype scipy stores them in (int32 below 2^31 entries),
+    # not int64 copies it narrows again: the same matrix at half the peak.
+    index = np.int32 if max(2 * p.size, n_faces) < np.iinfo(np.int32).max else np.int64
+    rows = np.concatenate([p, q], dtype=index)
+    cols = np.concatenate([q, p], dtype=index)
+    data = np.concatenate([weights, weights], dtype=np.float64)
     return sp.csr_matrix((data, (rows, cols)), shape=(n_faces, n_faces))

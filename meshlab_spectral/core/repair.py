@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
+from .chunks import by_rows
 from .dual_graph import face_adjacency
 from .mesh_checks import check_arrays, unit_scale
 from .shape_index import face_areas
@@ -372,8 +373,12 @@ def _orient(v, f, adj, areas0):
     f = np.where(flip[:, None], f[:, ::-1], f)
     # Whole components: closed ones outward, open ones as most of their input area was.
     is_open = np.bincount(comp[adj.boundary_faces], minlength=n_comp) > 0
-    tri = v[f]
-    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+
+    def signed_volume(rows):
+        tri = v[f[rows]]
+        return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+
+    signed = by_rows(signed_volume, n)
     volume = np.bincount(comp, weights=signed, minlength=n_comp)
     flipped_area = np.bincount(comp, weights=areas0 * flip, minlength=n_comp)
     comp_area = np.bincount(comp, weights=areas0, minlength=n_comp)

@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .chunks import by_rows
+
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats, NDArray
 
@@ -120,7 +122,20 @@ def face_areas(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Triangle areas, shape (n_faces,), in squared mesh units."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
-    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+
+    def area(rows):
+        g = f[rows]
+        return 0.5 * np.linalg.norm(np.cross(v[g[:, 1]] - v[g[:, 0]], v[g[:, 2]] - v[g[:, 0]]),
+                                    axis=1)
+
+    return by_rows(area, f.shape[0])
+
+
+def face_centers(vertices: ArrayLike, faces: ArrayLike) -> Floats:
+    """Face centroids (the mean of the three corners), shape (n_faces, 3)."""
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces)
+    return by_rows(lambda rows: v[f[rows]].mean(axis=1), f.shape[0])
 
 
 def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None) -> float:
@@ -142,7 +157,7 @@ def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = 
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
     areas = face_areas(v, f) if areas is None else np.asarray(areas, np.float64)
-    centers = v[f].mean(axis=1)
+    centers = face_centers(v, f)
     total = areas.sum()
     centroid = (centers * areas[:, None]).sum(axis=0) / total
     return float((np.linalg.norm(centers - centroid, axis=1) * areas).sum() / total)
