@@ -73,17 +73,19 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     n_faces = f.shape[0]
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)
-    lo = np.minimum(a, b)
-    hi = np.maximum(a, b)
-    owner = np.repeat(np.arange(n_faces, dtype=np.int64), 3)
-    # One int64 key per edge (vertex ids are far below 2**31) and an unstable sort:
+    # One int64 key per edge, lo * span + hi (vertex ids are far below 2**31), made
+    # in place (each half-edge array is 24 bytes per face), and an unstable sort:
     # 2-3x faster than a lexsort on (lo, hi, owner); the order of the faces within an
     # edge's group is restored below where it matters (pairs: lower face first).
-    span = np.int64(hi.max(initial=0)) + 1
-    key = lo * span + hi
-    del lo, hi
+    # span: the largest vertex id + 1 (every face's largest id is some edge's hi).
+    span = np.int64(f.max(initial=0)) + 1
+    key = np.minimum(a, b)
+    key *= span
+    key += np.maximum(a, b)
+    del b
     order = np.argsort(key)
-    key, owner = key[order], owner[order]
+    key = key[order]
+    owner = order // 3  # half-edge i belongs to face i // 3
     del order
     new = np.ones(key.size, dtype=bool)
     new[1:] = key[1:] != key[:-1]

@@ -358,8 +358,10 @@ def _orient(v, f, adj, areas0):
     d0, d1 = _edge_direction(f, p, adj.edges)
     # Consistent neighbours walk the shared edge in opposite directions.
     same = d0 == d1
-    rows = np.concatenate([p[:, 0], p[:, 1]])
-    cols = np.concatenate([p[:, 1], p[:, 0]])
+    # Indices in the dtype scipy keeps (as in dual_graph.similarity_matrix).
+    index = np.int32 if max(2 * p.shape[0], n) < np.iinfo(np.int32).max else np.int64
+    rows = np.concatenate([p[:, 0], p[:, 1]], dtype=index)
+    cols = np.concatenate([p[:, 1], p[:, 0]], dtype=index)
     a = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
     n_comp, comp = connected_components(a, directed=False)
     notes = []
