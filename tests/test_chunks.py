@@ -30,7 +30,6 @@ def test_face_quantities_do_not_depend_on_the_block_size(monkeypatch):
     adj = face_adjacency(f)
     whole = (face_areas(v, f), face_normals(v, f), face_centers(v, f), dihedral_angles(v, f, adj))
     monkeypatch.setattr(chunks, "ROWS_PER_BLOCK", 5)
-    monkeypatch.setattr(chunks.by_rows, "__defaults__", (5,))
     blocks = (face_areas(v, f), face_normals(v, f), face_centers(v, f), dihedral_angles(v, f, adj))
     for a, b in zip(whole, blocks):
         assert np.array_equal(a, b)

@@ -189,12 +189,14 @@ def first_valid(sweeps, connect, size=None, min_size=0.0):
     (SweepCut, y, mask): the chosen sweep, its column and its connected mask; the
     first sweep when no sweep keeps ``min_size``.
     """
+    preferred = None
     for sweep, y in sweeps:
         mask = connect(sweep.mask)
         if size is None or min_size <= 0 or min(size[mask].sum(), size[~mask].sum()) >= min_size:
             return sweep, y, mask
-    sweep, y = sweeps[0]
-    return sweep, y, connect(sweep.mask)
+        preferred = preferred or (sweep, y, mask)
+    assert preferred is not None, "no sweep to choose from"
+    return preferred
 
 
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,

@@ -21,7 +21,7 @@ ROWS_PER_BLOCK = 1 << 18
 
 
 def by_rows(formula: Callable[[slice], np.ndarray], n_rows: int,
-            rows_per_block: int = ROWS_PER_BLOCK) -> np.ndarray:
+            rows_per_block: int | None = None) -> np.ndarray:
     """``formula(slice(0, n_rows))``, evaluated one block of rows at a time.
 
     Parameters
@@ -29,12 +29,14 @@ def by_rows(formula: Callable[[slice], np.ndarray], n_rows: int,
     formula : callable(rows: slice) -> (len(rows), ...) array, a row-wise formula
         (row i of the result depends on input row i only).
     n_rows : int >= 0
-    rows_per_block : int >= 1
+    rows_per_block : int >= 1, optional (:data:`ROWS_PER_BLOCK`)
 
     Returns
     -------
     (n_rows, ...) array, of the formula's dtype.
     """
+    if rows_per_block is None:
+        rows_per_block = ROWS_PER_BLOCK
     if n_rows <= rows_per_block:
         return formula(slice(0, n_rows))
     out = None

@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from .chunks import by_rows
 from .reprs import ShortRepr
+from .shape_index import face_centers, mesh_scale
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats
@@ -151,7 +152,7 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     pairs = adjacency.pairs if hasattr(adjacency, "pairs") else np.asarray(adjacency)
     # Convex when the other face's centroid lies behind this face's plane (centroids
     # once per face, not once per pair: the same values, a third of the work).
-    centers = by_rows(lambda rows: v[f[rows]].mean(axis=1), f.shape[0])
+    centers = face_centers(v, f)
 
     def signed_angle(rows):
         p, q = pairs[rows, 0], pairs[rows, 1]
@@ -226,8 +227,6 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
     """
     from scipy.sparse.csgraph import connected_components
 
-    from .shape_index import mesh_scale
-
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
     base = manifold_links(v, adjacency)
@@ -243,7 +242,7 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
     a = similarity_matrix(FaceLinks(p, None, None), np.ones(p.shape[0]), n)
     n_comp, comp = connected_components(a, directed=False)
     if n_comp > 1 and (proximity > 0 or speck_fraction > 0):
-        centers = v[f].mean(axis=1)
+        centers = face_centers(v, f)
         radius = mesh_scale(v, f, areas) if scale is None else scale
         comp_area = np.bincount(comp, weights=areas, minlength=n_comp)
         speck = comp_area < speck_fraction * comp_area.sum()

@@ -38,7 +38,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
 from .chunks import by_rows
-from .dual_graph import face_adjacency
+from .dual_graph import face_adjacency, similarity_matrix
 from .mesh_checks import check_arrays, unit_scale
 from .shape_index import face_areas
 from .reprs import ShortRepr
@@ -358,15 +358,13 @@ def _orient(v, f, adj, areas0):
     d0, d1 = _edge_direction(f, p, adj.edges)
     # Consistent neighbours walk the shared edge in opposite directions.
     same = d0 == d1
-    # Indices in the dtype scipy keeps (as in dual_graph.similarity_matrix).
-    index = np.int32 if max(2 * p.shape[0], n) < np.iinfo(np.int32).max else np.int64
-    rows = np.concatenate([p[:, 0], p[:, 1]], dtype=index)
-    cols = np.concatenate([p[:, 1], p[:, 0]], dtype=index)
-    a = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
-    n_comp, comp = connected_components(a, directed=False)
+    n_comp, comp = connected_components(similarity_matrix(adj, np.ones(p.shape[0]), n),
+                                        directed=False)
     notes = []
     flip = np.zeros(n, bool)
     if same.any():
+        rows = np.concatenate([p[:, 0], p[:, 1]])
+        cols = np.concatenate([p[:, 1], p[:, 0]])
         flip = _parity_flips(n, rows, cols, np.concatenate([same, same]), comp, n_comp)
         bad = (flip[p[:, 0]] ^ flip[p[:, 1]]) != same
         if bad.any():
