@@ -147,3 +147,51 @@ def test_nearest_face_of_another_component_matches_brute_force():
             assert np.allclose(d[want], truth[want]) and np.all(np.isinf(d[~want]))
             assert np.all(comp[j[want]] != comp[want])
             assert np.allclose(np.linalg.norm(centers[want] - centers[j[want]], axis=1), d[want])
+
+
+def test_band_strength_ramp_by_hand():
+    # Geometric mean of the two faces' curvedness x the average radius, on a ramp.
+    curv = np.array([1.0, 4.0, 0.25, 4.0])
+    pairs = np.array([[0, 1], [1, 3], [2, 0]])
+    # pair (0, 1): sqrt(1 * 4) * 0.5 = 1.0 -> (1.0 - 0.5) / (1.5 - 0.5) = 0.5
+    # pair (1, 3): 4 * 0.5 = 2.0 -> above 1.5: 1;  pair (2, 0): 0.5 * 0.5 = 0.25 -> 0
+    got = wt.band_strength(curv, pairs, 0.5, (0.5, 1.5))
+    assert np.allclose(got, [0.5, 1.0, 0.0])
+
+
+def test_paper_weights_with_strength():
+    f = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2]])
+    adj = dg.face_adjacency(f)
+    si = np.array([0.3, 0.45, 0.9])
+    lookup = {tuple(p): i for i, p in enumerate(adj.pairs.tolist())}
+    strength = np.full(adj.pairs.shape[0], 0.5)
+    w = wt.paper_weights(si, adj, rule="both", strength=strength)
+    # in the band: 0.1 ** 0.5; out of it: 1 whatever the strength
+    assert np.isclose(w[lookup[(0, 1)]], np.sqrt(0.1)) and w[lookup[(1, 2)]] == 1.0
+    full = wt.paper_weights(si, adj, rule="both", strength=np.ones(adj.pairs.shape[0]))
+    assert np.array_equal(full, wt.paper_weights(si, adj, rule="both"))
+
+
+def _surface_weights(**options):
+    from meshlab_spectral.core import presets, stages
+    from meshlab_spectral.core.repair import prepare_mesh
+
+    v0, f0, _ = synthetic.sphere_chain(2, n_rings=60, n_around=24)
+    prep = prepare_mesh(v0, f0, "chain")
+    params = presets.resolve_options("surface", options)
+    v = prep.vertices * prep.scale
+    zero = np.zeros(len(v0))
+    sig = stages.face_signals(v, prep.faces, prep.adjacency, prep.areas, prep.scale, zero, zero,
+                              params)
+    return stages.similarity_graph(v, prep.faces, prep.adjacency, prep.areas, sig,
+                                   params).adjacency
+
+
+def test_band_curvedness_reaches_the_weights():
+    # The neck of two joined spheres is a saddle in the band: its pairs get 0.1.
+    plain = _surface_weights()
+    off = _surface_weights(band_rule="none")
+    assert (plain != off).nnz > 0
+    # A ramp no pair reaches: as if the band were off; one every pair passes: the band in full.
+    assert abs(_surface_weights(band_curvedness=(1e3, 2e3)) - off).max() == 0
+    assert abs(_surface_weights(band_curvedness=(0.0, 1e-9)) - plain).max() == 0

@@ -25,6 +25,7 @@ OPTION_DOCS = {
     "band": "hyperbolic shape-index band (lo, hi]",
     "band_rule": "how two faces' shape indices are read: both | either | mean | none",
     "band_weight": "similarity of a pair in the band (the paper's 0.1)",
+    "band_curvedness": "(lo, hi) in curvedness x average radius: a pair in the band takes band_weight in full only when it is curved at least hi, not at all at lo or less (a wrinkle is a weak saddle, a neck a strong one); null = always in full (the paper)",
     "concavity": "strength of the dihedral-angle factor on concave edges (0 = off)",
     "sharp_angle": "degrees: an edge at least this bent, and 3x more than the other edges of its faces that are bent less, is a sharp CAD crease (0 = off)",
     "sharp_weight": "factor on the similarity of a sharp CAD crease",
@@ -65,6 +66,7 @@ _PRESETS = {
         band=(0.25, 0.5),
         band_rule="both",
         band_weight=0.1,
+        band_curvedness=None,
         concavity=0.0,
         sharp_angle=0.0,
         sharp_weight=1.0,
@@ -183,9 +185,17 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: development models at the target k: the best mean over the originals and
 #: their four re-triangulations (0.099, default 0.105), as good on the originals
 #: (0.099 both) and far steadier where one region is refined (local copies: 11 %
-#: of models change parts, default 29 %); automatic mode 0.123 vs 0.117.
+#: of models change parts, default 29 %).
+#: The band takes its 0.1 in full only on strongly curved saddles (band_curvedness,
+#: curvedness x average radius from 0.5 to 1.5): the wrinkled inside of a cup and
+#: a shallow dent are weak saddles and were cut into patches; people's boundaries
+#: in the band are at 4-5. Chosen on the tuning half (automatic mode 0.120 -> 0.113;
+#: ramps 0.25-1, 0.5-1, 0-1.5, 0.75-1.5, 0.5-2, 1-2, 1-3, 2-4: 0.116 to 0.124),
+#: held-out 0.127 -> 0.121; at the target k the mean over the originals and their
+#: copies goes 0.099 -> 0.096 (benchmarks/results/retriangulation_surface, _auto).
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
                            volume="area", one_hierarchy=True, forced_score=0.2,
+                           band_curvedness=(0.5, 1.5),
                            coarsen_by="area")  # (volume="area" implies it; stated here)
 
 #: Read-only: a preset's values never change at run time (``paper`` never
@@ -235,6 +245,18 @@ def _flag(value):
     return value
 
 
+def _ramp(value):
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError("must be a pair of numbers (lo, hi) or null") from None
+    if not (0.0 <= lo < hi and math.isfinite(hi)):
+        raise ValueError("must satisfy 0 <= lo < hi < inf")
+    return (lo, hi)
+
+
 def _band(value):
     try:
         lo, hi = (float(x) for x in value)
@@ -253,6 +275,7 @@ _CHECKS = {
     "band": _band,
     "band_rule": _choice("both", "either", "mean", "none"),
     "band_weight": _number(0, lo_open=True),
+    "band_curvedness": _ramp,
     # Negative strengths weight edges up instead of down (measured in the tuning log).
     "concavity": _number(),
     "sharp_angle": _number(0, 180),

@@ -202,12 +202,16 @@ def similarity_graph(v, f, adj, areas, signals, params):
     cell = total_area * 1e-4
     length_unit = np.sqrt(4 * cell / np.sqrt(3)) if by_area else \
         (links.lengths[edge].mean() if edge.any() else 1.0)
+    ramp = params["band_curvedness"]
+    strength = (wt.band_strength(signals.curvedness, links.pairs, scale, ramp)
+                if ramp is not None and rule != "none" else None)
     w = wt.edge_weights(v, f, links, si, si_rule=None if rule == "none" else rule,
                         band=tuple(params["band"]), band_weight=params["band_weight"],
                         concavity=params["concavity"],
                         edge_length=params["edge_length"], length_unit=length_unit,
                         sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
                         sharp_line=params["sharp_line"] * scale,
+                        band_strength=strength,
                         bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
                               if params["bend_scale"] else None))
     a = dg.similarity_matrix(links, w, n_faces)

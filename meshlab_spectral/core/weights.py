@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
 from .dual_graph import EDGE, FaceLinks, HYPERBOLIC_BAND, SPECK, dihedral_angles, manifold_links
 
-__all__ = ["in_band", "paper_weights", "edge_weights", "sharp_creases"]
+__all__ = ["in_band", "paper_weights", "band_strength", "edge_weights", "sharp_creases"]
 
 
 def in_band(si: ArrayLike, band: tuple[float, float] = HYPERBOLIC_BAND) -> NDArray[np.bool_]:
@@ -36,7 +36,8 @@ def in_band(si: ArrayLike, band: tuple[float, float] = HYPERBOLIC_BAND) -> NDArr
         return (si > band[0]) & (si <= band[1])
 
 
-def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, high=1.0):
+def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, high=1.0,
+                  strength=None):
     """The published similarity: ``low`` for a pair in the hyperbolic band, else ``high``.
 
     Parameters
@@ -47,6 +48,9 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
     rule : {"both", "either", "mean"}
         How the two faces' shape indices are read (see module doc).
     low, high : float
+    strength : (n_pairs,) float array in [0, 1], optional
+        How fully each pair in the band takes ``low``: its weight is
+        ``high * (low / high) ** strength`` (1 everywhere: the paper).
 
     Returns
     -------
@@ -62,13 +66,41 @@ def paper_weights(si, adjacency, band=HYPERBOLIC_BAND, rule="both", low=0.1, hig
         hyper = in_band(0.5 * (si[p] + si[q]), band)
     else:
         raise ValueError(f"band_rule must be 'both', 'either' or 'mean', got {rule!r}")
-    return np.where(hyper, low, high).astype(np.float64)
+    if strength is None:
+        return np.where(hyper, low, high).astype(np.float64)
+    return np.where(hyper, high * (low / high) ** np.asarray(strength, np.float64), high)
+
+
+def band_strength(curvedness, pairs, scale, ramp):
+    """How saddle-like a link's pair is, from its curvedness: a ramp in [0, 1].
+
+    A neck where two parts meet is a strongly curved saddle; a wrinkle or a shallow
+    dent on a part's surface is a weakly curved one (measured on the development
+    models at a fixed surface scale: curvedness x average radius about 4-5 on the
+    people's boundaries in the band, 1-3 elsewhere in the band).
+
+    Parameters
+    ----------
+    curvedness : (n_faces,) float array, 1 / length.
+    pairs : (n_links, 2) int array of face pairs.
+    scale : float, the surface's average radius (length), so ``curvedness * scale``
+        does not depend on the model's size.
+    ramp : (lo, hi), in curvedness x average radius: 0 at or below ``lo``, 1 at or
+        above ``hi`` (linear between) for the geometric mean of the pair's two values.
+
+    Returns
+    -------
+    (n_links,) float64 array in [0, 1].
+    """
+    lo, hi = ramp
+    c = np.sqrt(curvedness[pairs[:, 0]] * curvedness[pairs[:, 1]]) * scale
+    return np.clip((c - lo) / (hi - lo), 0.0, 1.0)
 
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, edge_length=False,
                  normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
-                 sharp_line=0.0, bend=None):
+                 sharp_line=0.0, bend=None, band_strength=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -99,6 +131,7 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         sharp edges at least this long count (a CAD feature line; the isolated
         bent edges of a coarse organic mesh do not). 0: every sharp edge.
 
+    band_strength : (n_pairs,) float array in [0, 1], optional, see :func:`paper_weights`.
     bend : (n_pairs,) float array, optional: a signed bend (radians) per link,
         e.g. the fixed-scale concave :meth:`~.surface_scale.CurvatureField.bend`;
         the concavity factor then reads the smaller (more
@@ -112,7 +145,8 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     if si_rule is None:
         w = np.ones(links.pairs.shape[0])
     else:
-        w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0)
+        w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0,
+                          strength=band_strength)
     theta = None
     if concavity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
