@@ -191,3 +191,67 @@ def test_concavity_reads_the_more_concave_of_the_edge_angle_and_the_bend():
     nan = edge_weights(v, f, adj, np.full(2, np.nan), si_rule=None, concavity=20.0,
                        bend=np.array([np.nan]))
     assert nan[0] == pytest.approx(plain[0])
+
+
+def _field_on_cells(v, f, radius):
+    """The field with the heat step solved on cells (as on a mesh above EXACT_MAX_VERTICES)."""
+    adj = face_adjacency(f)
+    return surface_curvature(v, f, adj.edges, dihedral_angles(v, f, adj), radius, exact_max=0)
+
+
+def test_the_heat_step_on_cells_matches_the_analytic_torus():
+    # A fine torus (cells of a quarter radius hold several vertices each): the same
+    # analytic bounds as the exact solve's, and close to the exact solve itself.
+    from meshlab_spectral.core import surface_scale as ss
+
+    v, f, ang = synthetic.torus(3.0, 1.0, 288, 144)
+    _, n_cells = ss._cells(v, f, 0.125, vertex_areas(v, f))
+    assert len(v) >= 4 * n_cells
+    ka, kb = synthetic.torus_curvatures(ang)
+    cells = _field_on_cells(v, f, 0.5)
+    exact, _ = _field(v, f, 0.5)
+    # (Averaging over half the tube's radius biases both solves alike, by ~0.03 and ~0.06.)
+    for k_cells, k_exact, k_true in ((cells.k1, exact.k1, ka), (cells.k2, exact.k2, kb)):
+        err, err_exact = (np.abs(k - k_true[f].mean(axis=1)).mean() for k in (k_cells, k_exact))
+        assert err < err_exact + 0.01 and err < 0.07
+    si_cells, si_exact = shape_index(cells.k1, cells.k2), shape_index(exact.k1, exact.k2)
+    assert np.abs(si_cells - si_exact).mean() < 0.01
+    # Each vertex reads a Gaussian mean of the nearby cells, not its cell's value
+    # alone (that would be 0.021 here).
+    x, x_exact = cells.vertex_tensor, exact.vertex_tensor
+    assert np.sqrt(((x - x_exact) ** 2).sum(axis=1).mean() / (x_exact ** 2).sum(axis=1).mean()) < 0.016
+    # A coarser solve that ignored the diffusion (each cell its own density) is not
+    # this close: the cells' equation carries the smoothing.
+    adj = face_adjacency(f)
+    q = edge_curvature_tensors(v, adj.edges, dihedral_angles(v, f, adj), len(v))
+    mass = vertex_areas(v, f)
+    lap = cotangent_laplacian(v, f)
+    x_cells = ss.coarse_heat_step(v, f, lap, q, mass, 0.5 * 0.5 ** 2, 0.125)
+    x_none = ss.coarse_heat_step(v, f, lap, q, mass, 0.0, 0.125)
+    rms = np.sqrt(((x_cells - exact.vertex_tensor) ** 2).sum(axis=1).mean())
+    rms_none = np.sqrt(((x_none - exact.vertex_tensor) ** 2).sum(axis=1).mean())
+    assert rms < 0.5 * rms_none
+
+
+def test_the_heat_step_on_cells_keeps_a_thin_walls_two_sides_apart():
+    # Two parallel spheres 0.01 apart share the grid's cubes but not their cells:
+    # each keeps its own curvature sign (both convex outward here: k > 0).
+    v1, f1 = synthetic.uv_sphere(1.0, 96, 128)
+    v2, f2 = synthetic.uv_sphere(0.99, 96, 128)
+    v = np.vstack([v1, v2[:, :]])
+    f = np.vstack([f1, f2[:, ::-1] + len(v1)])  # the inner sphere faces inwards: concave
+    fld = _field_on_cells(v, f, 0.2)
+    outer, inner = np.arange(len(f)) < len(f1), np.arange(len(f)) >= len(f1)
+    assert np.median(fld.k1[outer]) == pytest.approx(1.0, rel=0.05)
+    assert np.median(fld.k2[inner]) == pytest.approx(-1 / 0.99, rel=0.05)
+
+
+def test_the_heat_step_on_cells_does_not_follow_the_triangles():
+    # Half the torus subdivided twice, both solved on cells.
+    v, f, _ = synthetic.torus(3.0, 1.0, 96, 48)
+    half = v[f].mean(axis=1)[:, 0] > 0
+    v2, f2, p2 = midpoint_subdivide(v, f, half)
+    a = _field_on_cells(v, f, 0.4)
+    b = _field_on_cells(v2, f2, 0.4)
+    moved = np.abs(shape_index(b.k1, b.k2) - shape_index(a.k1, a.k2)[p2])
+    assert np.percentile(moved, 95) < 0.03

@@ -20,6 +20,11 @@ how the surface is triangulated:
    discretisations of the same continuous operator on every triangulation, so
    the result is the curvature density of the surface averaged over a
    geodesic neighbourhood of radius about ``sqrt(2 t)``, whatever the mesh.
+   On a mesh of more than :data:`EXACT_MAX_VERTICES` vertices the step is
+   solved on cells of a quarter of the radius instead (:func:`coarse_heat_step`):
+   the sparse LU of the full system grows faster than the mesh (2.4M faces:
+   237M non-zeros, a minute), while the field is smooth at the radius, so a
+   fixed number of cells per radius holds it whatever the triangle count.
 3. The smoothed density's two tangent eigenvalues are the principal
    curvatures (its eigenvectors are the principal directions turned by 90
    degrees); the normal curvature across an edge ``e`` is ``e^T X e``.
@@ -41,7 +46,12 @@ if TYPE_CHECKING:
     from .._types import ArrayLike, Floats
 
 __all__ = ["CurvatureField", "cotangent_laplacian", "vertex_areas", "edge_curvature_tensors",
-           "surface_curvature"]
+           "surface_curvature", "coarse_heat_step", "EXACT_MAX_VERTICES"]
+
+#: Up to this many vertices the heat step is solved exactly (sparse LU); above it on
+#: cells (:func:`coarse_heat_step`). Every development model and its re-triangulations
+#: (at most 89k vertices) is solved exactly.
+EXACT_MAX_VERTICES = 200_000
 
 #: Components of a symmetric 3x3 tensor stored as 6 columns: xx, yy, zz, xy, xz, yz.
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -201,8 +211,9 @@ def _tangent_eigenvalues(x, normals):
 
 def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
                       angles: ArrayLike, radius: float, *,
-                      areas: ArrayLike | None = None, normals: ArrayLike | None = None
-                      ) -> CurvatureField:
+                      areas: ArrayLike | None = None, normals: ArrayLike | None = None,
+                      exact_max: int = EXACT_MAX_VERTICES,
+                      laplacian: sp.spmatrix | None = None) -> CurvatureField:
     """Principal curvatures of the surface averaged over a fixed geodesic radius.
 
     Parameters
@@ -216,6 +227,10 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
         ``t = radius**2 / 2``).
     areas : (n_faces,) float array, optional.
     normals : (n_faces, 3) float array of unit normals, optional.
+    exact_max : int, meshes of up to this many vertices get the exact heat step,
+        larger ones :func:`coarse_heat_step` on cells of a quarter of ``radius``.
+    laplacian : (n_vertices, n_vertices) sparse, optional, the mesh's
+        :func:`cotangent_laplacian` when the caller has it already.
 
     Returns
     -------
@@ -234,8 +249,154 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     t = 0.5 * float(radius) ** 2
     # Unreferenced vertices have no mass: keep the system regular there.
     m = np.where(mass > 0, mass, 1.0)
-    system = (sp.diags(m) + t * cotangent_laplacian(v, f)).tocsc()
-    x = splu(system).solve(q)
+    lap = cotangent_laplacian(v, f) if laplacian is None else laplacian
+    if nv <= exact_max:
+        x = splu((sp.diags(m) + t * lap).tocsc()).solve(q)
+    else:
+        x = coarse_heat_step(v, f, lap, q, mass, t, 0.25 * float(radius))
     x[mass <= 0] = 0.0
     k1, k2 = _tangent_eigenvalues(x[f].mean(axis=1), np.asarray(normals, np.float64))
     return CurvatureField(vertex_tensor=x, k1=k1, k2=k2, radius=float(radius))
+
+
+def _cells(vertices, faces, cell, mass):
+    """Cells of side about ``cell``: the connected pieces of the mesh inside each cube
+    of a grid of that side (the inside and the outside of a thin wall in one cube are
+    two cells), a piece of less than an eighth of ``cell**2`` (a cube's corner cut off)
+    joined to its heaviest neighbour so that no cell is a sliver. Returns
+    (n_vertices,) int64 cell ids 0..m-1 and m."""
+    from scipy.sparse.csgraph import connected_components
+
+    v = np.asarray(vertices, np.float64)
+    n = v.shape[0]
+    key = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
+    span = key.max(axis=0) + 1
+    cube = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2],
+                     return_inverse=True)[1].ravel()
+    f = np.asarray(faces, np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    inside = cube[a] == cube[b]
+    graph = sp.coo_matrix((np.ones(int(inside.sum()), np.int8), (a[inside], b[inside])),
+                          shape=(n, n))
+    m, cells = connected_components(graph, directed=False)
+    weight = np.bincount(cells, weights=mass, minlength=m)
+    small = weight < 0.125 * cell * cell
+    ca, cb = cells[a], cells[b]
+    move = small[ca] & (ca != cb)
+    if move.any():
+        # The heaviest neighbouring cell of each small one (ties: the lower id).
+        src, dst = ca[move], cb[move]
+        order = np.lexsort((dst, -weight[dst], src))
+        src, dst = src[order], dst[order]
+        first = np.ones(src.size, bool)
+        first[1:] = src[1:] != src[:-1]
+        target = np.arange(m)
+        target[src[first]] = dst[first]
+        cells = np.unique(target[cells], return_inverse=True)[1].ravel()
+        m = int(cells.max()) + 1
+    return cells.astype(np.int64), int(m)
+
+
+def _jacobi_cg(system, rhs, tol=1e-6, max_iter=1000):
+    """Conjugate gradients with a Jacobi preconditioner, every column of ``rhs`` at
+    once (each column its own scalars); for a well-conditioned SPD ``system``.
+    ``tol``: relative residual per column (the cells' discretisation error is far
+    larger)."""
+    def dots(a, b):
+        return np.einsum("ij,ij->j", a, b)
+
+    d = system.diagonal()[:, None]
+    x = rhs / d
+    r = rhs - system @ x
+    z = r / d
+    p = z.copy()
+    rz = dots(r, z)
+    goal = (tol * tol) * np.maximum(dots(rhs, rhs), 1e-300)
+    for _ in range(max_iter):
+        if np.all(dots(r, r) <= goal):
+            break
+        ap = system @ p
+        alpha = rz / np.maximum(dots(p, ap), 1e-300)
+        x += alpha * p
+        r -= alpha * ap
+        np.divide(r, d, out=z)
+        rz_next = dots(r, z)
+        p *= rz_next / np.maximum(rz, 1e-300)
+        p += z
+        rz = rz_next
+    return x
+
+
+def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatrix,
+                     q: ArrayLike, mass: ArrayLike, t: float, cell: float) -> Floats:
+    """The heat step ``(M + t L) X = Q`` solved on cells of side ``cell``.
+
+    The cells are :func:`_cells` (connected surface pieces of a grid's cubes). On
+    them the step is the same equation discretised by finite volumes: a cell's mass
+    and integrated tensor are the sums of its vertices', and two cells conduct
+    through the length of the boundary between them (the dual edges of the mesh
+    edges that cross it: ``-L_ij |e_ij|`` each) divided by the distance between
+    their centroids. With ``cell`` a quarter of ``sqrt(2 t)`` that system's
+    condition number is bounded whatever the triangle count, so Jacobi-preconditioned
+    conjugate gradients solve it in a few tens of steps. Each vertex then takes the
+    mass-weighted Gaussian mean (width ``cell``) of its own cell's and the
+    neighbouring cells' values.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array
+    laplacian : (n_vertices, n_vertices) sparse, :func:`cotangent_laplacian`.
+    q : (n_vertices, k) float array, integrated quantities (:func:`edge_curvature_tensors`).
+    mass : (n_vertices,) float array, :func:`vertex_areas`.
+    t : float, diffusion time (length^2).
+    cell : float, cell side (length).
+
+    Returns
+    -------
+    (n_vertices, k) float64 array, the smoothed density per vertex.
+    """
+    from .chunks import by_rows
+
+    v = np.asarray(vertices, np.float64)
+    q = np.asarray(q, np.float64)
+    mass = np.asarray(mass, np.float64)
+    cells, m = _cells(v, faces, cell, mass)
+    cell_mass = np.bincount(cells, weights=mass, minlength=m)
+    centre = np.stack([np.bincount(cells, weights=mass * v[:, k], minlength=m)
+                       for k in range(3)], axis=1) / np.maximum(cell_mass, 1e-300)[:, None]
+    lap = sp.coo_matrix(laplacian)
+    cross = (lap.row != lap.col) & (cells[lap.row] != cells[lap.col])
+    i, j = lap.row[cross], lap.col[cross]
+    dual = -lap.data[cross] * np.linalg.norm(v[i] - v[j], axis=1)
+    # Both directions of every mesh edge are entries: each cell pair gets its sum once.
+    flux = sp.csr_matrix((dual, (cells[i], cells[j])), shape=(m, m))
+    flux.sum_duplicates()
+    fc = flux.tocoo()
+    gap = np.linalg.norm(centre[fc.row] - centre[fc.col], axis=1)
+    conduct = sp.csr_matrix((fc.data / np.maximum(gap, 1e-300), (fc.row, fc.col)), shape=(m, m))
+    coarse_lap = sp.diags(np.asarray(conduct.sum(axis=1)).ravel()) - conduct
+    system = (sp.diags(np.where(cell_mass > 0, cell_mass, 1.0)) + t * coarse_lap).tocsr()
+    qc = np.stack([np.bincount(cells, weights=q[:, k], minlength=m)
+                   for k in range(q.shape[1])], axis=1)
+    xc = _jacobi_cg(system, qc)
+    near = (conduct + sp.identity(m, format="csr")).tocsr()
+    near.sort_indices()
+
+    def smooth(rows):
+        # Gaussian-weighted mean over the vertex's cell and its neighbours.
+        own = cells[rows]
+        count = np.diff(near.indptr)[own]
+        first = np.repeat(near.indptr[own], count)
+        step = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
+        other = near.indices[first + step]
+        vertex = np.repeat(np.arange(own.size), count)
+        d2 = ((v[rows][vertex] - centre[other]) ** 2).sum(axis=1)
+        w = np.exp(-d2 / (cell * cell)) * cell_mass[other]
+        total = np.bincount(vertex, weights=w, minlength=own.size)
+        out = np.stack([np.bincount(vertex, weights=w * xc[other, k], minlength=own.size)
+                        for k in range(q.shape[1])], axis=1)
+        return out / np.maximum(total, 1e-300)[:, None]
+
+    return by_rows(smooth, v.shape[0])
