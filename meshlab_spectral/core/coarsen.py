@@ -103,53 +103,73 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     -------
     groups : (n,) int64 array, new node ids 0..m-1.
     """
-    coo = sp.coo_matrix(adjacency)
-    n = adjacency.shape[0]
-    # The per-entry arrays are computed in place (one entry per link, two per
-    # edge: on a 10M-face mesh each is 240 MB); the values are those of the
-    # plain expressions in the comments.
-    norm = volume[coo.row]
-    norm *= volume[coo.col]
-    np.sqrt(norm, out=norm)
-    np.divide(coo.data, norm, out=norm)  # data / sqrt(vol_row * vol_col)
-    # Deterministic tie-break, symmetric in (i, j): every edge then has one
-    # priority seen from both ends, so locally best edges are mutual and the
-    # passes converge to a near-maximal matching even on regular meshes.
-    h = np.minimum(coo.row, coo.col).astype(np.int64)
-    h *= 2654435761
-    hi = np.maximum(coo.row, coo.col).astype(np.int64)
-    hi *= 40503
-    h ^= hi
-    del hi
-    h %= 1000003  # ((lo * 2654435761) ^ (hi * 40503)) % 1000003
-    # Weights within 25 % of each other count as equal and the hash decides:
-    # smoothly varying weights would otherwise make every node point "uphill"
-    # and few choices would be mutual. Much weaker (concave) edges still lose.
-    np.maximum(norm, 1e-300, out=norm)
-    np.log(norm, out=norm)
-    norm /= np.log(1.25)
-    np.floor(norm, out=norm)
-    norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
-    del h
+    from .chunks import by_rows
+
+    csr = sp.csr_matrix(adjacency)
+    n = csr.shape[0]
+    indptr, col = csr.indptr, csr.indices
+    row = np.repeat(np.arange(n, dtype=col.dtype), np.diff(indptr))
+    area = None if max_area is None else np.asarray(area)
+
+    def priority(entries):
+        # Per entry, in blocks (one entry per link, two per edge: on a 10M-face mesh
+        # each full-size array is 240 MB); each entry's value is that of the plain
+        # expression in the comments, computed by the same operations.
+        r, c, data = row[entries], col[entries], csr.data[entries]
+        norm = volume[r]
+        norm *= volume[c]
+        np.sqrt(norm, out=norm)
+        np.divide(data, norm, out=norm)  # data / sqrt(vol_row * vol_col)
+        # Deterministic tie-break, symmetric in (i, j): every edge then has one
+        # priority seen from both ends, so locally best edges are mutual and the
+        # passes converge to a near-maximal matching even on regular meshes.
+        h = np.minimum(r, c).astype(np.int64)
+        h *= 2654435761
+        hi = np.maximum(r, c).astype(np.int64)
+        hi *= 40503
+        h ^= hi
+        del hi
+        h %= 1000003  # ((lo * 2654435761) ^ (hi * 40503)) % 1000003
+        # Weights within 25 % of each other count as equal and the hash decides:
+        # smoothly varying weights would otherwise make every node point "uphill"
+        # and few choices would be mutual. Much weaker (concave) edges still lose.
+        np.maximum(norm, 1e-300, out=norm)
+        np.log(norm, out=norm)
+        norm /= np.log(1.25)
+        np.floor(norm, out=norm)
+        norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
+        return norm
+
+    norm = by_rows(priority, row.size)
+
+    def best_neighbour(may_link):
+        """Per node, the column of its highest-priority entry among those ``may_link``
+        (row, col) allows (the first of equal ones; -1 if none), a block of rows at a time."""
+        def block(rows):
+            e0, e1 = int(indptr[rows.start]), int(indptr[rows.stop])
+            r, c = row[e0:e1], col[e0:e1]
+            keep = may_link(r, c)
+            return _row_argmax_of_entries(r[keep] - rows.start, c[keep], norm[e0:e1][keep],
+                                          rows.stop - rows.start)
+        return by_rows(block, n)
+
+    def fits(r, c, share=1.0):
+        return np.ones(r.size, bool) if max_area is None else area[r] + share * area[c] <= max_area
+
     idx = np.arange(n)
     partner = np.full(n, -1, np.int64)
-    allowed = np.ones(coo.row.size, bool) if max_area is None else \
-        np.asarray(area)[coo.row] + np.asarray(area)[coo.col] <= max_area
     for _ in range(passes):
         free = partner < 0
-        keep = free[coo.row] & free[coo.col] & allowed
-        if not keep.any():
+        best = best_neighbour(lambda r, c: free[r] & free[c] & fits(r, c))
+        if not (best >= 0).any():
             break
-        best = _row_argmax_of_entries(coo.row[keep], coo.col[keep], norm[keep], n)
         mutual = free & (best >= 0)
         mutual &= best[np.maximum(best, 0)] == idx
         partner[mutual] = best[mutual]
     rep = np.where(partner >= 0, np.minimum(idx, partner), idx)
     lonely = partner < 0
     if lonely.any():
-        ok = allowed if max_area is None else \
-            np.asarray(area)[coo.row] + 2 * np.asarray(area)[coo.col] <= max_area
-        best = _row_argmax_of_entries(coo.row[ok], coo.col[ok], norm[ok], n)
+        best = best_neighbour(lambda r, c: fits(r, c, 2.0))
         join = lonely & (best >= 0) & (partner[np.maximum(best, 0)] >= 0)
         rep[join] = rep[best[join]]
     _, groups = np.unique(rep, return_inverse=True)
