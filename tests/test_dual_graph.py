@@ -195,3 +195,34 @@ def test_band_curvedness_reaches_the_weights():
     # A ramp no pair reaches: as if the band were off; one every pair passes: the band in full.
     assert abs(_surface_weights(band_curvedness=(1e3, 2e3)) - off).max() == 0
     assert abs(_surface_weights(band_curvedness=(0.0, 1e-9)) - plain).max() == 0
+
+
+def test_nearest_face_of_another_component_asks_a_bounded_number_of_neighbours(monkeypatch):
+    # A finely meshed component beside another (a model and its scaled copy): every
+    # face's nearest few hundred are its own and within reach. Asking one tree for ever
+    # more neighbours held k x faces indices (3.4 GB for 300k faces); now no query asks
+    # for more than 64 per face, and the answer still matches all pairs.
+    import scipy.spatial
+
+    from meshlab_spectral.core.dual_graph import _cross_component_nearest
+
+    asked = []
+
+    class Recording(scipy.spatial.cKDTree):
+        def query(self, x, k=1, **kw):
+            asked.append(k)
+            return super().query(x, k=k, **kw)
+
+    monkeypatch.setattr(scipy.spatial, "cKDTree", Recording)
+    g = np.linspace(0, 1, 40)
+    dense = np.stack(np.meshgrid(g, g, [0.0]), -1).reshape(-1, 3)  # 1600 points, 0.026 apart
+    centers = np.vstack([dense, dense * 0.3 + [1.2, 0, 0]])
+    comp = np.r_[np.zeros(1600, int), np.ones(1600, int)]
+    d, j = _cross_component_nearest(centers, comp, 2, reach=0.5)
+    assert max(asked) <= 64
+    full = np.linalg.norm(centers[:, None] - centers[None], axis=2)
+    full[comp[:, None] == comp[None]] = np.inf
+    truth = full.min(axis=1)
+    want = truth <= 0.5
+    assert want.sum() > 1000 and np.array_equal(j >= 0, want)
+    assert np.allclose(d[want], truth[want])

@@ -270,10 +270,15 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     component, where that distance is at most ``reach`` or ``exact`` is set for the face
     (inf and -1 elsewhere).
 
-    One tree of all faces, asked for 16 nearest, then 4x more for the faces that found
-    only their own component's and may still find one in reach (a face of a component
-    of ``m`` faces always finds one among ``m + 1``). The previous method, a tree of all
-    the other components per component, spent 5 of 7 s on a mesh of 45 components.
+    One tree of all faces, asked for 16 nearest, then 64 for the faces that found only
+    their own component's and may still find one in reach (a face of a component of
+    ``m`` faces always finds one among ``m + 1``). The faces left (in a component of
+    more than 64 faces, with 64 of its own faces nearer than any other and still in
+    reach: a finely meshed component, a small copy beside a large one) ask a tree of
+    the faces outside their component, one such tree per component that has them:
+    asking one tree for ever more neighbours held k x faces indices (3.4 GB for a
+    300k-face mesh and its scaled copy). A tree of all the other components per
+    component for every face spent 5 of 7 s on a mesh of 45 components.
 
     Parameters
     ----------
@@ -293,8 +298,7 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     exact = np.zeros(n, bool) if exact is None else np.asarray(exact, bool)
     tree = cKDTree(centers)
     todo = np.arange(n)
-    k = 16
-    while todo.size:
+    for k in (16, 64):
         k = min(k, n)
         d, j = tree.query(centers[todo], k=k)
         d, j = d.reshape(todo.size, k), j.reshape(todo.size, k)
@@ -308,9 +312,17 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
         # Not found yet: still wanted if exact, or if the k nearest are all within reach.
         again = ~found & (exact[todo] | (d[:, -1] <= reach))
         todo = todo[again]
-        if k == n:
-            break
-        k *= 4
+        if k == n or not todo.size:
+            return dist, idx
+    for c in np.unique(comp[todo]):
+        mine = todo[comp[todo] == c]
+        outside = np.flatnonzero(comp != c)
+        # (cKDTree's bound is strict; a face exactly at ``reach`` is in reach.)
+        bound = np.inf if exact[mine].any() else np.nextafter(reach, np.inf)
+        d, j = cKDTree(centers[outside]).query(centers[mine], k=1, distance_upper_bound=bound)
+        hit = np.isfinite(d) & (exact[mine] | (d <= reach))
+        dist[mine[hit]] = d[hit]
+        idx[mine[hit]] = outside[j[hit]]
     return dist, idx
 
 
