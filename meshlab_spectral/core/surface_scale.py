@@ -392,11 +392,13 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
         step = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
         other = near.indices[first + step]
         vertex = np.repeat(np.arange(own.size), count)
-        d2 = ((v[rows][vertex] - centre[other]) ** 2).sum(axis=1)
+        gap = v[rows][vertex] - centre[other]
+        d2 = np.einsum("ij,ij->i", gap, gap)
         w = np.exp(-d2 / (cell * cell)) * cell_mass[other]
-        total = np.bincount(vertex, weights=w, minlength=own.size)
-        out = np.stack([np.bincount(vertex, weights=w * xc[other, k], minlength=own.size)
-                        for k in range(q.shape[1])], axis=1)
-        return out / np.maximum(total, 1e-300)[:, None]
+        # One row of Gaussian weights per vertex: the means are one sparse product.
+        weights = sp.csr_matrix((w, other, np.append(0, np.cumsum(count))),
+                                shape=(own.size, m))
+        total = np.asarray(weights.sum(axis=1)).ravel()
+        return (weights @ xc) / np.maximum(total, 1e-300)[:, None]
 
     return by_rows(smooth, v.shape[0])
