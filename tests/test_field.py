@@ -410,3 +410,32 @@ def test_main_in_process_leaves_the_package_logger_as_it_was(sample_path, tmp_pa
     before = (logger.level, list(logger.handlers))
     assert main(["info", sample_path, "-v"]) == 0
     assert (logger.level, list(logger.handlers)) == before
+
+
+def test_an_interrupt_seen_as_an_import_error_is_reported_as_interrupted(sample_path, monkeypatch,
+                                                                          capsys):
+    # A signal during the import of a compiled module surfaces as "ImportError:
+    # initialization failed"; the command said "internal error ... a bug" and exited 1.
+    import signal
+
+    from meshlab_spectral.cli import main, process
+
+    def interrupted_import(args):
+        try:
+            process._terminate(signal.SIGTERM, None)
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed") from None
+
+    monkeypatch.setitem(process.COMMANDS, "info", interrupted_import)
+    before = {num: signal.getsignal(num) for num in (signal.SIGTERM, signal.SIGINT)}
+    assert main(["info", sample_path]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert {num: signal.getsignal(num) for num in before} == before
+    # The next command starts unsignalled: a real bug is still called one.
+
+    def bug(args):
+        raise ImportError("a missing module")
+
+    monkeypatch.setitem(process.COMMANDS, "info", bug)
+    assert main(["info", sample_path]) == 1
+    assert "internal error" in capsys.readouterr().err

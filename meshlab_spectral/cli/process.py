@@ -25,12 +25,18 @@ def _configure_logging(verbose, quiet):
     return handler, before
 
 
+#: Set when a signal has begun unwinding the command (reset by each command).
+_signalled = False
+
+
 def _terminate(signum, frame):
     # SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary files. Further
     # signals are ignored from here on: a second one during that clean-up (a repeated
     # Ctrl-C) ended in a bare KeyboardInterrupt and could leave a temporary file.
     # (A no-op handler, not SIG_IGN: a signal already on its way to a handler set to
     # SIG_IGN surfaces as "OSError: Signal 15 ignored due to race condition".)
+    global _signalled
+    _signalled = True
     for num in (signal.SIGTERM, signal.SIGINT):
         signal.signal(num, _ignore)
     raise KeyboardInterrupt
@@ -83,6 +89,8 @@ def main(argv=None):
 
 
 def _main(argv):
+    global _signalled
+    _signalled = False
     parser, sub = _build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parse_with_suggestions(parser, sub, argv)
@@ -116,6 +124,11 @@ def _main(argv):
               file=sys.stderr)
         return EXIT_FAILED
     except Exception as exc:
+        if _signalled:
+            # The interrupt, seen through what it cut short: a signal during the import of
+            # a compiled module surfaces as "ImportError: initialization failed".
+            print("meshlab-spectral: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         if isinstance(exc, OSError) and exc.errno in _ENVIRONMENT_ERRNOS:
             # The machine, not the input or a bug: a full disk, a read-only file system.
             where = f": {exc.filename}" if exc.filename else ""
