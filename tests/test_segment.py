@@ -299,6 +299,10 @@ def test_paper_preset_is_the_published_method():
     ("n_vectors", 2.5, "must be an integer"),
     ("edge_length", 1, "must be true or false"),
     ("band", (0.5, 0.2), "0 <= lo < hi <= 1"),
+    ("band", "x", "a pair of numbers"),
+    ("band_curvedness", (1.5, 0.5), "0 <= lo < hi < inf"),
+    ("band_curvedness", (0.5, float("inf")), "0 <= lo < hi < inf"),
+    ("band_curvedness", 3, r"a pair of numbers \(lo, hi\) or null"),
     ("split_order", "largest", "must be one of"),
     ("forced_balance", float("nan"), "must be finite"),
 ])

@@ -205,7 +205,7 @@ def test_the_heat_step_on_cells_matches_the_analytic_torus():
     from meshlab_spectral.core import surface_scale as ss
 
     v, f, ang = synthetic.torus(3.0, 1.0, 288, 144)
-    _, n_cells = ss._cells(v, f, 0.125, vertex_areas(v, f))
+    _, n_cells = ss._cells(v, f, 0.125)
     assert len(v) >= 4 * n_cells
     ka, kb = synthetic.torus_curvatures(ang)
     cells = _field_on_cells(v, f, 0.5)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from .chunks import by_rows
 from .reprs import ShortRepr
 
 __all__ = ["Coarsening", "aggregate_graph", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
@@ -103,8 +104,6 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     -------
     groups : (n,) int64 array, new node ids 0..m-1.
     """
-    from .chunks import by_rows
-
     csr = sp.csr_matrix(adjacency)
     n = csr.shape[0]
     indptr, col = csr.indptr, csr.indices

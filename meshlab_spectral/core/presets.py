@@ -245,23 +245,26 @@ def _flag(value):
     return value
 
 
-def _ramp(value):
-    if value is None:
-        return None
+def _pair(value, what):
+    """Two numbers (lo, hi) as floats, or ValueError saying ``what`` is expected."""
     try:
         lo, hi = (float(x) for x in value)
     except (TypeError, ValueError):
-        raise ValueError("must be a pair of numbers (lo, hi) or null") from None
+        raise ValueError(f"must be {what}") from None
+    return lo, hi
+
+
+def _ramp(value):
+    if value is None:
+        return None
+    lo, hi = _pair(value, "a pair of numbers (lo, hi) or null")
     if not (0.0 <= lo < hi and math.isfinite(hi)):
         raise ValueError("must satisfy 0 <= lo < hi < inf")
     return (lo, hi)
 
 
 def _band(value):
-    try:
-        lo, hi = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError("must be a pair of numbers (lo, hi)") from None
+    lo, hi = _pair(value, "a pair of numbers (lo, hi)")
     if not 0.0 <= lo < hi <= 1.0:
         raise ValueError("must satisfy 0 <= lo < hi <= 1")
     return (lo, hi)

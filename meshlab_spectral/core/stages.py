@@ -212,7 +212,7 @@ def similarity_graph(v, f, adj, areas, signals, params):
                         edge_length=params["edge_length"], length_unit=length_unit,
                         sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
                         sharp_line=params["sharp_line"] * scale,
-                        band_strength=strength,
+                        strength=strength,
                         bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
                               if params["bend_scale"] else None))
     a = dg.similarity_matrix(links, w, n_faces)

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from .chunks import by_rows
 from .reprs import ShortRepr
 
 if TYPE_CHECKING:
@@ -259,12 +260,10 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     return CurvatureField(vertex_tensor=x, k1=k1, k2=k2, radius=float(radius))
 
 
-def _cells(vertices, faces, cell, mass):
-    """Cells of side about ``cell``: the connected pieces of the mesh inside each cube
-    of a grid of that side (the inside and the outside of a thin wall in one cube are
-    two cells), a piece of less than an eighth of ``cell**2`` (a cube's corner cut off)
-    joined to its heaviest neighbour so that no cell is a sliver. Returns
-    (n_vertices,) int64 cell ids 0..m-1 and m."""
+def _cells(vertices, faces, cell):
+    """Cells of side ``cell``: the connected pieces of the mesh inside each cube of a
+    grid of that side (the inside and the outside of a thin wall in one cube are two
+    cells). Returns (n_vertices,) int64 cell ids 0..m-1 and m."""
     from scipy.sparse.csgraph import connected_components
 
     v = np.asarray(vertices, np.float64)
@@ -280,21 +279,6 @@ def _cells(vertices, faces, cell, mass):
     graph = sp.coo_matrix((np.ones(int(inside.sum()), np.int8), (a[inside], b[inside])),
                           shape=(n, n))
     m, cells = connected_components(graph, directed=False)
-    weight = np.bincount(cells, weights=mass, minlength=m)
-    small = weight < 0.125 * cell * cell
-    ca, cb = cells[a], cells[b]
-    move = small[ca] & (ca != cb)
-    if move.any():
-        # The heaviest neighbouring cell of each small one (ties: the lower id).
-        src, dst = ca[move], cb[move]
-        order = np.lexsort((dst, -weight[dst], src))
-        src, dst = src[order], dst[order]
-        first = np.ones(src.size, bool)
-        first[1:] = src[1:] != src[:-1]
-        target = np.arange(m)
-        target[src[first]] = dst[first]
-        cells = np.unique(target[cells], return_inverse=True)[1].ravel()
-        m = int(cells.max()) + 1
     return cells.astype(np.int64), int(m)
 
 
@@ -338,8 +322,9 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
     through the length of the boundary between them (the dual edges of the mesh
     edges that cross it: ``-L_ij |e_ij|`` each) divided by the distance between
     their centroids. With ``cell`` a quarter of ``sqrt(2 t)`` that system's
-    condition number is bounded whatever the triangle count, so Jacobi-preconditioned
-    conjugate gradients solve it in a few tens of steps. Each vertex then takes the
+    condition number does not grow with the triangle count, so Jacobi-preconditioned
+    conjugate gradients solve it in a bounded number of steps (about 90 on 2.4M faces
+    at 0.6 % of sqrt(area)). Each vertex then takes the
     mass-weighted Gaussian mean (width ``cell``) of its own cell's and the
     neighbouring cells' values.
 
@@ -357,12 +342,10 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
     -------
     (n_vertices, k) float64 array, the smoothed density per vertex.
     """
-    from .chunks import by_rows
-
     v = np.asarray(vertices, np.float64)
     q = np.asarray(q, np.float64)
     mass = np.asarray(mass, np.float64)
-    cells, m = _cells(v, faces, cell, mass)
+    cells, m = _cells(v, faces, cell)
     cell_mass = np.bincount(cells, weights=mass, minlength=m)
     centre = np.stack([np.bincount(cells, weights=mass * v[:, k], minlength=m)
                        for k in range(3)], axis=1) / np.maximum(cell_mass, 1e-300)[:, None]

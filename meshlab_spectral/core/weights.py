@@ -100,7 +100,7 @@ def band_strength(curvedness, pairs, scale, ramp):
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, edge_length=False,
                  normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
-                 sharp_line=0.0, bend=None, band_strength=None):
+                 sharp_line=0.0, bend=None, strength=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -131,7 +131,8 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         sharp edges at least this long count (a CAD feature line; the isolated
         bent edges of a coarse organic mesh do not). 0: every sharp edge.
 
-    band_strength : (n_pairs,) float array in [0, 1], optional, see :func:`paper_weights`.
+    strength : (n_pairs,) float array in [0, 1], optional, how fully each pair in the
+        band takes ``band_weight`` (:func:`band_strength`, :func:`paper_weights`).
     bend : (n_pairs,) float array, optional: a signed bend (radians) per link,
         e.g. the fixed-scale concave :meth:`~.surface_scale.CurvatureField.bend`;
         the concavity factor then reads the smaller (more
@@ -146,7 +147,7 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         w = np.ones(links.pairs.shape[0])
     else:
         w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0,
-                          strength=band_strength)
+                          strength=strength)
     theta = None
     if concavity:
         theta = dihedral_angles(vertices, faces, links, normals=normals)
