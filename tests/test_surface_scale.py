@@ -5,6 +5,7 @@ import pytest
 import scipy.sparse as sp
 
 from meshlab_spectral.testing import synthetic
+from meshlab_spectral.core import surface_scale as ss
 from meshlab_spectral.core.coarsen import coarsen_graph
 from meshlab_spectral.core.dual_graph import dihedral_angles, face_adjacency
 from meshlab_spectral.core.shape_index import face_areas, shape_index
@@ -202,8 +203,6 @@ def _field_on_cells(v, f, radius):
 def test_the_heat_step_on_cells_matches_the_analytic_torus():
     # A fine torus (cells of a quarter radius hold several vertices each): the same
     # analytic bounds as the exact solve's, and close to the exact solve itself.
-    from meshlab_spectral.core import surface_scale as ss
-
     v, f, ang = synthetic.torus(3.0, 1.0, 288, 144)
     _, n_cells = ss._cells(v, f, 0.125)
     assert len(v) >= 4 * n_cells
@@ -255,3 +254,23 @@ def test_the_heat_step_on_cells_does_not_follow_the_triangles():
     b = _field_on_cells(v2, f2, 0.4)
     moved = np.abs(shape_index(b.k1, b.k2) - shape_index(a.k1, a.k2)[p2])
     assert np.percentile(moved, 95) < 0.03
+
+
+def test_the_cells_conjugate_gradients_reach_their_tolerance_or_say_so():
+    # A 2-D grid heat step (M + t L, SPD, diagonally dominant) with six right-hand
+    # sides against scipy's direct solve: within the relative tolerance (float32
+    # iterates, 1e-6 residual); too few steps is an error, not a silent wrong field.
+    from scipy.sparse.linalg import spsolve
+
+    n = 40
+    line = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1])
+    lap = sp.kronsum(line, line).tocsr()
+    system = (sp.identity(n * n) + 8.0 * lap).tocsr()
+    rhs = np.random.default_rng(3).normal(size=(n * n, 6))
+    exact = spsolve(system.tocsc(), rhs)
+    x = ss._jacobi_cg(system, rhs)
+    assert x.dtype == np.float64
+    err = np.abs(x - exact).max(axis=0) / np.abs(exact).max(axis=0)
+    assert err.max() < 1e-4
+    with pytest.raises(RuntimeError, match="did not converge in 3 steps"):
+        ss._jacobi_cg(system, rhs, max_iter=3)

@@ -285,31 +285,47 @@ def _cells(vertices, faces, cell):
 def _jacobi_cg(system, rhs, tol=1e-6, max_iter=1000):
     """Conjugate gradients with a Jacobi preconditioner, every column of ``rhs`` at
     once (each column its own scalars); for a well-conditioned SPD ``system``.
-    ``tol``: relative residual per column (the cells' discretisation error is far
-    larger)."""
-    def dots(a, b):
-        return np.einsum("ij,ij->j", a, b)
 
-    d = system.diagonal()[:, None]
-    x = rhs / d
-    r = rhs - system @ x
+    ``tol``: relative residual per column (the cells' discretisation error is far
+    larger). The iterates and the matrix are float32: the matrix products are most
+    of the time and move half the bytes (2.4M faces: the bend field's 474k cells,
+    7.0 s -> 4.7 s, the same labels as float64).
+    A looser ``tol`` (1e-4: a third fewer steps) moved one cut of that mesh
+    (1-RI 0.017), so it stays. Returns float64.
+
+    Raises
+    ------
+    RuntimeError when ``max_iter`` steps do not reach ``tol`` (never seen: about
+    90 steps on 2.4M faces; the system's condition number does not grow with
+    the triangle count).
+    """
+    def dots(a, b):
+        return np.einsum("ij,ij->j", a, b).astype(np.float64)
+
+    a32 = sp.csr_matrix(system, dtype=np.float32)
+    b = np.asarray(rhs, np.float32)
+    d = a32.diagonal()[:, None]
+    x = b / d
+    r = b - a32 @ x
     z = r / d
     p = z.copy()
+    step = np.empty_like(p)
     rz = dots(r, z)
-    goal = (tol * tol) * np.maximum(dots(rhs, rhs), 1e-300)
+    goal = (tol * tol) * np.maximum(dots(b, b), 1e-300)
     for _ in range(max_iter):
         if np.all(dots(r, r) <= goal):
-            break
-        ap = system @ p
-        alpha = rz / np.maximum(dots(p, ap), 1e-300)
-        x += alpha * p
-        r -= alpha * ap
+            return x.astype(np.float64)
+        ap = a32 @ p
+        alpha = (rz / np.maximum(dots(p, ap), 1e-300)).astype(np.float32)
+        x += np.multiply(p, alpha, out=step)
+        r -= np.multiply(ap, alpha, out=step)
         np.divide(r, d, out=z)
         rz_next = dots(r, z)
-        p *= rz_next / np.maximum(rz, 1e-300)
+        p *= (rz_next / np.maximum(rz, 1e-300)).astype(np.float32)
         p += z
         rz = rz_next
-    return x
+    raise RuntimeError(f"the cells' heat step did not converge in {max_iter} steps "
+                       f"(relative residual {float(np.sqrt((dots(r, r) / goal).max())) * tol:.2g})")
 
 
 def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatrix,
