@@ -66,6 +66,32 @@ def test_same_input_same_output_bit_for_bit(sample_path):
     assert np.array_equal(a.shape_index, b.shape_index, equal_nan=True)
 
 
+def test_a_preset_that_measures_curvature_itself_does_not_run_pymeshlabs_filter(
+        sample_path, monkeypatch):
+    # surface reads the curvature of the dihedral angles, never pymeshlab's: the
+    # MeshSet path must not spend the filter's time (or risk its crashes), and its
+    # labels are those of the core fed any curvatures at all (zeros here).
+    import meshlab_spectral.meshlab.filter as flt
+    from meshlab_spectral.core.repair import prepare_mesh
+    from meshlab_spectral.core.segmentation import segment_prepared
+
+    calls = []
+    real = flt.principal_curvatures
+    monkeypatch.setattr(flt, "principal_curvatures",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    seg = segment_meshset(sample_path, 6, preset="surface")
+    assert calls == [] and seg.timings["curvature"] < 0.05
+    mset = ms_.load_meshset(sample_path)
+    m = mset.current_mesh()
+    prep = prepare_mesh(m.vertex_matrix(), m.face_matrix(), "human")
+    rng = np.random.default_rng(0)
+    k = rng.normal(size=prep.vertices.shape[0])
+    core = segment_prepared(prep, k, k - 1.0, 6, "surface")
+    assert np.array_equal(seg.labels, core.labels)
+    segment_meshset(sample_path, 6)  # the default reads pymeshlab's curvatures
+    assert calls == [1]
+
+
 def test_hierarchy_reads_off_coarser_levels(chain):
     v, f, _ = chain
     k1, k2 = principal_curvatures(v, f)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core.presets import DEFAULT_PRESET
+from ..core.presets import DEFAULT_PRESET, resolve_options
 from ..core.repair import prepare_mesh
 from ..core.segmentation import Segmentation, segment_prepared
 from ..errors import MeshError, ParameterError
@@ -94,7 +94,9 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     preset : str
         A key of :data:`meshlab_spectral.PRESETS`.
     curvature_method : str
-        One of :data:`CURVATURE_METHODS` or a short name.
+        One of :data:`CURVATURE_METHODS` or a short name; not run when the preset
+        (or ``curvature_scale``) measures the curvature at a fixed scale itself
+        (``surface``: its fields come from the dihedral angles).
     repair : bool
         False refuses a mesh with defects instead (strict mode).
     seed : int
@@ -145,8 +147,14 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
                         + " (repair=False / --strict refuses such meshes)")
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
-    k1, k2 = principal_curvatures(prep.vertices, prep.faces, curvature_method, name=name,
-                                  repair=prep.n_nonmanifold_edges > 0)
+    if resolve_options(preset, options)["curvature_scale"]:
+        # The preset measures the surface's curvature itself (from the dihedral
+        # angles, at a fixed scale) and never reads pymeshlab's: not running the
+        # filter saves its time (4 s of 40 at 2.4M faces) and its failure modes.
+        k1 = k2 = np.zeros(prep.vertices.shape[0])
+    else:
+        k1, k2 = principal_curvatures(prep.vertices, prep.faces, curvature_method, name=name,
+                                      repair=prep.n_nonmanifold_edges > 0)
     t_curv, c_curv = time.perf_counter() - t, time.process_time() - c
     seg = segment_prepared(prep, k1, k2, n_segments=n_segments, preset=preset, seed=seed,
                            name=name, progress=progress, face_groups=face_groups,
