@@ -35,6 +35,8 @@ units (the caller turns a fraction of ``sqrt(area)`` into it).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -67,15 +69,38 @@ class CurvatureField(ShortRepr):
     vertex_tensor : (n_vertices, 6) float64 array, the smoothed normal-cycle
         density (1 / length) per vertex, symmetric 3x3 tensors as
         ``xx, yy, zz, xy, xz, yz``.
-    k1, k2 : (n_faces,) float64 arrays, principal curvatures per face
-        (``k1 >= k2``, positive on a convex cap with outward normals).
     radius : float, the smoothing radius ``sqrt(2 t)`` in mesh units.
+    vertices, faces : the mesh (float (n_vertices, 3), int (n_faces, 3)) and
+        ``normals``, (n_faces, 3) unit normals or None (the faces' own): what
+        :attr:`k1` and :attr:`k2` are read on.
+    k1, k2 : (n_faces,) float64 arrays, principal curvatures per face
+        (``k1 >= k2``, positive on a convex cap with outward normals); computed
+        when first read (the bend field never reads them: 1 s at 2.4M faces).
     """
 
     vertex_tensor: np.ndarray
-    k1: np.ndarray
-    k2: np.ndarray
     radius: float
+    vertices: np.ndarray = dataclasses.field(repr=False)
+    faces: np.ndarray = dataclasses.field(repr=False)
+    normals: np.ndarray | None = dataclasses.field(default=None, repr=False)
+
+    @functools.cached_property
+    def _principal(self):
+        f = self.faces
+        nrm = self.normals
+        if nrm is None:
+            v = self.vertices
+            nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+            nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+        return _tangent_eigenvalues(self.vertex_tensor[f].mean(axis=1), np.asarray(nrm, np.float64))
+
+    @property
+    def k1(self) -> Floats:
+        return self._principal[0]
+
+    @property
+    def k2(self) -> Floats:
+        return self._principal[1]
 
     def bend(self, vertices: ArrayLike, edges: ArrayLike) -> Floats:
         """How much the surface bends across each edge over the field's width.
@@ -175,10 +200,15 @@ def edge_curvature_tensors(vertices: ArrayLike, edges: ArrayLike, angles: ArrayL
     """
     v = np.asarray(vertices, np.float64)
     e = np.asarray(edges, np.int64).reshape(-1, 2)
+    beta = np.asarray(angles, np.float64)
+    # Flat edges add exact zeros to every sum: leave them out (the concave field
+    # has every convex edge at 0, about half of them).
+    bent = beta != 0
+    e, beta = e[bent], beta[bent]
     d = v[e[:, 1]] - v[e[:, 0]]
     length = np.linalg.norm(d, axis=1)
     d = d / np.maximum(length, 1e-300)[:, None]
-    s = 0.5 * np.asarray(angles, np.float64) * length
+    s = 0.5 * beta * length
     q = np.zeros((n_vertices, 6))
     for col, (i, j) in enumerate(_SYM):
         val = s * d[:, i] * d[:, j]
@@ -242,9 +272,6 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     nv = v.shape[0]
-    if normals is None:
-        nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        normals = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
     q = edge_curvature_tensors(v, edges, angles, nv)
     mass = vertex_areas(v, f, areas)
     t = 0.5 * float(radius) ** 2
@@ -256,8 +283,8 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     else:
         x = coarse_heat_step(v, f, lap, q, mass, t, 0.25 * float(radius))
     x[mass <= 0] = 0.0
-    k1, k2 = _tangent_eigenvalues(x[f].mean(axis=1), np.asarray(normals, np.float64))
-    return CurvatureField(vertex_tensor=x, k1=k1, k2=k2, radius=float(radius))
+    return CurvatureField(vertex_tensor=x, radius=float(radius), vertices=v, faces=f,
+                          normals=normals)
 
 
 def _cells(vertices, faces, cell):
