@@ -126,20 +126,21 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params):
     # Curvatures (1 / length) in the units of the scaled mesh.
     k1, k2 = shp.sort_principal_curvatures(k1 / unit, k2 / unit)
     total_area = float(areas.sum())
-    theta_edges = lap = None
+    theta_edges = lap = normals = None
 
     def field_at(fraction, concave=False):
         # The curvature of the surface at a fixed scale (a fraction of
         # sqrt(area)), from every edge's dihedral angle: independent of how the
         # surface is triangulated (see surface_scale). ``concave``: from the
         # concave edges alone, so nearby convex bends cannot cancel a crease.
-        nonlocal theta_edges, lap
+        nonlocal theta_edges, lap, normals
         if theta_edges is None:
-            theta_edges = dg.dihedral_angles(v, f, adj)
+            normals = dg.face_normals(v, f)
+            theta_edges = dg.dihedral_angles(v, f, adj, normals=normals)
             lap = ss.cotangent_laplacian(v, f)  # one operator for every field
         angles = np.minimum(theta_edges, 0.0) if concave else theta_edges
         return ss.surface_curvature(v, f, adj.edges, angles, fraction * np.sqrt(total_area),
-                                    areas=areas, laplacian=lap)
+                                    areas=areas, laplacian=lap, normals=normals)
 
     if params["curvature_scale"]:
         field = field_at(params["curvature_scale"])
