@@ -172,6 +172,11 @@ def test_nonmanifold_edges_are_segmented_and_refused_only_in_strict_mode():
         segment_meshset(pymeshlab.Mesh(v, f), 2, repair=False)
     seg = segment_meshset(pymeshlab.Mesh(v, f), 2)
     assert "non-manifold" in " ".join(seg.notes)
+    assert "curvature is computed on a copy split" in " ".join(seg.notes)
+    # surface does not run pymeshlab's filter, and its notes do not say it did
+    fixed_scale = segment_meshset(pymeshlab.Mesh(v, f), 2, preset="surface")
+    assert "non-manifold" in " ".join(fixed_scale.notes)
+    assert "curvature" not in " ".join(fixed_scale.notes)
     assert seg.labels.shape == (len(f),)
     half = len(f) // 2
     # the two glued spheres end up in different segments

@@ -19,7 +19,8 @@ label in the input's own order:
    closed component is then turned outward (positive signed volume), an open
    one keeps the orientation of most of its input area.
 4. **Non-manifold edges** stay (the dual graph links every pair of faces
-   around them); the curvature filter gets a copy split at them.
+   around them); pymeshlab's curvature filter, where it runs, gets a copy split at
+   them (:func:`~meshlab_spectral.meshlab.filter.segment_meshset`).
 5. **Unreferenced vertices** are ignored.
 
 Each step that changed something adds a sentence to ``notes``. Only a mesh
@@ -233,7 +234,7 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     n_nm = int(adj.nonmanifold_edges.shape[0])
     if n_nm:
         notes.append(f"{n_nm} non-manifold edges (3 or more faces): the faces around each are "
-                     "linked pairwise, and curvature is computed on a copy split at them")
+                     "linked pairwise")
 
     partner = np.empty(n_in, np.int64)
     partner[kept] = np.arange(kept.size)

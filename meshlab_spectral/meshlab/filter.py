@@ -147,7 +147,8 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
                         + " (repair=False / --strict refuses such meshes)")
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
-    if resolve_options(preset, options)["curvature_scale"]:
+    skip_filter = bool(resolve_options(preset, options)["curvature_scale"])
+    if skip_filter:
         # The preset measures the surface's curvature itself (from the dihedral
         # angles, at a fixed scale) and never reads pymeshlab's: not running the
         # filter saves its time (4 s of 40 at 2.4M faces) and its failure modes.
@@ -159,6 +160,9 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     seg = segment_prepared(prep, k1, k2, n_segments=n_segments, preset=preset, seed=seed,
                            name=name, progress=progress, face_groups=face_groups,
                            threads=threads, **options)
+    if prep.n_nonmanifold_edges and not skip_filter:
+        seg.notes.append("pymeshlab's curvature is computed on a copy split at the "
+                         "non-manifold edges")
     for note in seg.notes:
         log.info("%s: %s", name, note)
     seg.timings = {"curvature": t_curv, **seg.timings}
