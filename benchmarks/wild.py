@@ -4,11 +4,14 @@ parts, draw it, and list what the package found and did.
 Usage::
 
     python benchmarks/wild.py --data ../shared/wild/wild-dev.tar.xz --out benchmarks/results/wild
+    python benchmarks/wild.py --data ../shared/wild/wild-dev.tar.xz --preset surface \
+        --out benchmarks/results/wild_surface
 
 ``--data`` is a folder of meshes or a tar(.xz) of one (unpacked into
 ``OUT/.data``). There is no ground truth: the table gives counts, times and
 the defects handled; the pictures are for judging by eye. The fandisk (a CAD
-part) and the cow (a coarse organic mesh) are also run with ``--preset cad``. The meshes are not committed.
+part) and the cow (a coarse organic mesh) are also run with ``--preset cad``; with
+``--preset P`` every mesh is run with P only. The meshes are not committed.
 """
 
 import argparse
@@ -45,7 +48,9 @@ def mesh_files(data, cache):
                   if p.lower().endswith(MESH_EXT))
 
 
-def runs_for(stem):
+def runs_for(stem, preset=None):
+    if preset is not None:
+        return [("auto", preset, None), ("k8", preset, 8)]
     out = [("auto", "default", None), ("k8", "default", 8)]
     # The cad preset where it helps (a CAD part) and where it hurts (a coarse organic mesh).
     if stem in ("fandisk", "cow"):
@@ -57,13 +62,15 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="folder of meshes or a tar(.xz) of one")
     p.add_argument("--out", required=True)
+    p.add_argument("--preset", help="run every mesh with this preset only (default: the "
+                   "default preset, and cad on the fandisk and the cow)")
     a = p.parse_args()
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)
     rows = []
     for path in mesh_files(a.data, os.path.join(out, ".data")):
         stem = os.path.splitext(os.path.basename(path))[0]
-        for tag, preset, k in runs_for(stem):
+        for tag, preset, k in runs_for(stem, a.preset):
             lm = load_mesh_file(path)
             t0 = time.perf_counter()
             res = apply(lm.meshset, n_segments=k, preset=preset, name=os.path.basename(path),
