@@ -295,7 +295,7 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
         x = coarse_heat_step(v, f, lap, q, mass, t, 0.25 * float(radius))
     x[mass <= 0] = 0.0
     return CurvatureField(vertex_tensor=x, radius=float(radius), vertices=v, faces=f,
-                          normals=normals)
+                          normals=None if normals is None else np.asarray(normals, np.float64))
 
 
 def _cells(vertices, faces, cell):
