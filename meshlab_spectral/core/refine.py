@@ -127,15 +127,23 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
     lab = np.asarray(labels, np.int64).copy()
     area = np.asarray(area, np.float64)
     total = area.sum()
+    # The graph's entries once, for every pass: each link's two ends and weight.
+    coo = a.tocoo()
+    upper = coo.row < coo.col
+    row_up, col_up = coo.row[upper], coo.col[upper]
     # Terminates: every pass moves at least one small piece into the label of
     # an adjacent piece, so the number of pieces drops by one or more (at most
     # n passes; chains of small pieces may need that many, hence no cap).
     while True:
-        # Pieces = connected components of the graph restricted to same-label edges.
-        coo = a.tocoo()
-        same = lab[coo.row] == lab[coo.col]
-        g = sp.csr_matrix((coo.data[same], (coo.row[same], coo.col[same])), shape=a.shape)
+        # Pieces = connected components of the graph restricted to same-label
+        # links: each link once, no weights (components depend on the structure
+        # only, and number each piece by its lowest face either way).
+        keep = lab[row_up] == lab[col_up]
+        g = sp.csr_matrix((np.ones(int(keep.sum()), np.int8), (row_up[keep], col_up[keep])),
+                          shape=a.shape)
+        del keep
         n_pieces, piece = connected_components(g, directed=False)
+        del g
         piece_area = np.bincount(piece, weights=area, minlength=n_pieces)
         piece_label = np.zeros(n_pieces, np.int64)
         piece_label[piece] = lab
@@ -149,7 +157,8 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
             break
         # Weight between pieces; a small piece goes to its strongest neighbour
         # piece (the smallest pieces first, one batch per pass).
-        pw = sp.csr_matrix((coo.data[~same], (piece[coo.row[~same]], piece[coo.col[~same]])),
+        across = lab[coo.row] != lab[coo.col]
+        pw = sp.csr_matrix((coo.data[across], (piece[coo.row[across]], piece[coo.col[across]])),
                            shape=(n_pieces, n_pieces))
         has_nb = np.diff(pw.indptr) > 0
         cand = np.flatnonzero(small & has_nb)
