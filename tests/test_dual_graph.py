@@ -226,3 +226,25 @@ def test_nearest_face_of_another_component_asks_a_bounded_number_of_neighbours(m
     want = truth <= 0.5
     assert want.sum() > 1000 and np.array_equal(j >= 0, want)
     assert np.allclose(d[want], truth[want])
+
+
+def test_nearest_other_component_keeps_the_nearest_of_several_in_reach():
+    # Three dense parallel sheets (their 16 nearest are their own): a face of the
+    # middle one has both others in reach, at 0.02 and 0.04; the nearer one must win
+    # whatever order the components are visited in. Brute-force oracle.
+    from meshlab_spectral.core.dual_graph import _cross_component_nearest
+
+    g = np.linspace(0, 0.06, 30)  # 0.002 apart
+    sheet = np.stack(np.meshgrid(g, g, [0.0]), -1).reshape(-1, 3)
+    for order in ((0, 1, 2), (2, 1, 0)):
+        heights = dict(zip(order, (0.0, 0.02, -0.04)))
+        centers = np.vstack([sheet + [0, 0, heights[c]] for c in range(3)])
+        comp = np.repeat(np.arange(3), len(sheet))
+        d, j = _cross_component_nearest(centers, comp, 3, reach=0.05)
+        full = np.linalg.norm(centers[:, None] - centers[None], axis=2)
+        full[comp[:, None] == comp[None]] = np.inf
+        truth = full.min(axis=1)
+        assert np.array_equal(j >= 0, truth <= 0.05)
+        assert np.allclose(d[j >= 0], truth[j >= 0])
+        middle = comp == order[0]
+        assert np.allclose(d[middle], 0.02)

@@ -270,15 +270,18 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     component, where that distance is at most ``reach`` or ``exact`` is set for the face
     (inf and -1 elsewhere).
 
-    One tree of all faces, asked for 16 nearest, then 64 for the faces that found only
-    their own component's and may still find one in reach (a face of a component of
-    ``m`` faces always finds one among ``m + 1``). The faces left (in a component of
-    more than 64 faces, with 64 of its own faces nearer than any other and still in
-    reach: a finely meshed component, a small copy beside a large one) ask a tree of
-    the faces outside their component, one such tree per component that has them:
-    asking one tree for ever more neighbours held k x faces indices (3.4 GB for a
-    300k-face mesh and its scaled copy). A tree of all the other components per
-    component for every face spent 5 of 7 s on a mesh of 45 components.
+    One tree of all faces, asked for 16 nearest. The faces that found only their own
+    component's and want one in a finite reach (finely meshed components: their 16
+    nearest are their own) then ask :func:`_nearest_in_reach` (a tree per component,
+    asked only by faces inside its bounding box grown by the reach): asking the big
+    tree for 64 more took 14 s of 19 on 64 finely meshed spheres of 1.3M faces
+    (`benchmarks/component_linking.py`). Faces that want their nearest at any
+    distance (``exact``) ask for 64 (a face of a component of ``m`` faces always
+    finds one among ``m + 1``), and those left a tree of the faces outside their
+    component, one per component that has them: asking one tree for ever more
+    neighbours held k x faces indices (3.4 GB for a 300k-face mesh and its scaled
+    copy); a tree of all the other components per component for every face spent 5
+    of 7 s on a mesh of 45 components.
 
     Parameters
     ----------
@@ -299,6 +302,14 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     tree = cKDTree(centers)
     todo = np.arange(n)
     for k in (16, 64):
+        if k == 64 and np.isfinite(reach):
+            # The faces left that want a face in reach only go to the components
+            # that can hold one (64 more neighbours each: 14 s on 1.3M faces).
+            near = todo[~exact[todo]]
+            _nearest_in_reach(centers, comp, n_comp, near, reach, dist, idx)
+            todo = todo[exact[todo]]
+            if not todo.size:
+                return dist, idx
         k = min(k, n)
         d, j = tree.query(centers[todo], k=k)
         d, j = d.reshape(todo.size, k), j.reshape(todo.size, k)
@@ -324,6 +335,45 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
         dist[mine[hit]] = d[hit]
         idx[mine[hit]] = outside[j[hit]]
     return dist, idx
+
+
+def _nearest_in_reach(centers, comp, n_comp, faces, reach, dist, idx):
+    """For each of ``faces``, the nearest centroid of another component within
+    ``reach`` (inclusive), written into ``dist`` / ``idx`` (left inf / -1 if none).
+
+    One tree per component, asked only by the faces of other components inside its
+    bounding box grown by ``reach`` (found through a sort on x): every face is in one
+    tree, and a face is asked about a component only when one may be in reach.
+    """
+    from scipy.spatial import cKDTree
+
+    if not faces.size:
+        return
+    pts, own = centers[faces], comp[faces]
+    by_x = np.argsort(pts[:, 0], kind="stable")
+    xs = pts[by_x, 0]
+    members = np.argsort(comp, kind="stable")
+    starts = np.searchsorted(comp[members], np.arange(n_comp + 1))
+    best = np.full(faces.size, np.inf)
+    best_j = np.full(faces.size, -1, np.int64)
+    bound = np.nextafter(reach, np.inf)  # cKDTree's bound is strict; reach is inclusive
+    for c in range(n_comp):
+        mine = members[starts[c]:starts[c + 1]]
+        if not mine.size:
+            continue
+        lo = centers[mine].min(axis=0) - reach
+        hi = centers[mine].max(axis=0) + reach
+        span = by_x[np.searchsorted(xs, lo[0], "left"):np.searchsorted(xs, hi[0], "right")]
+        inside = span[(own[span] != c) & np.all((pts[span] >= lo) & (pts[span] <= hi), axis=1)]
+        if not inside.size:
+            continue
+        d, j = cKDTree(centers[mine]).query(pts[inside], k=1, distance_upper_bound=bound)
+        closer = np.isfinite(d) & (d <= reach) & (d < best[inside])
+        best[inside[closer]] = d[closer]
+        best_j[inside[closer]] = mine[j[closer]]
+    hit = best_j >= 0
+    dist[faces[hit]] = best[hit]
+    idx[faces[hit]] = best_j[hit]
 
 
 def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
