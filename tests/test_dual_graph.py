@@ -248,3 +248,26 @@ def test_nearest_other_component_keeps_the_nearest_of_several_in_reach():
         assert np.allclose(d[j >= 0], truth[j >= 0])
         middle = comp == order[0]
         assert np.allclose(d[middle], 0.02)
+
+
+def test_nearest_other_component_at_any_distance_for_a_finely_meshed_speck():
+    # A dense patch (1600 faces, its 16 nearest are its own) far beyond the reach of
+    # two sheets: every face of it that must be linked at any distance (a speck's
+    # faces) gets its true nearest outside face; the others only within reach.
+    from meshlab_spectral.core.dual_graph import _cross_component_nearest
+
+    g = np.linspace(0, 0.1, 40)
+    patch = np.stack(np.meshgrid(g, g, [0.0]), -1).reshape(-1, 3)
+    rng = np.random.default_rng(5)
+    centers = np.vstack([patch + [0.3, 0.2, 0.5], rng.uniform(size=(500, 3)) * [1, 1, 0.01],
+                         rng.uniform(size=(300, 3)) * [1, 0.01, 1] + [0, 1.5, 0]])
+    comp = np.r_[np.zeros(1600, int), np.ones(500, int), np.full(300, 2)]
+    full = np.linalg.norm(centers[:, None] - centers[None], axis=2)
+    full[comp[:, None] == comp[None]] = np.inf
+    truth = full.min(axis=1)
+    d, j = _cross_component_nearest(centers, comp, 3, reach=0.01, exact=comp == 0)
+    assert np.all(j[comp == 0] >= 0) and np.allclose(d[comp == 0], truth[comp == 0])
+    assert truth[comp == 0].min() > 0.4  # far beyond the reach
+    assert np.all(comp[j[comp == 0]] != 0)
+    rest = comp != 0
+    assert np.array_equal(j[rest] >= 0, truth[rest] <= 0.01)

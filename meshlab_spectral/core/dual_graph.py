@@ -271,17 +271,17 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     (inf and -1 elsewhere).
 
     One tree of all faces, asked for 16 nearest. The faces that found only their own
-    component's and want one in a finite reach (finely meshed components: their 16
-    nearest are their own) then ask :func:`_nearest_in_reach` (a tree per component,
-    asked only by faces inside its bounding box grown by the reach): asking the big
-    tree for 64 more took 14 s of 19 on 64 finely meshed spheres of 1.3M faces
-    (`benchmarks/component_linking.py`). Faces that want their nearest at any
-    distance (``exact``) ask for 64 (a face of a component of ``m`` faces always
-    finds one among ``m + 1``), and those left a tree of the faces outside their
-    component, one per component that has them: asking one tree for ever more
-    neighbours held k x faces indices (3.4 GB for a 300k-face mesh and its scaled
-    copy); a tree of all the other components per component for every face spent 5
-    of 7 s on a mesh of 45 components.
+    component's (finely meshed components: their 16 nearest are their own) then ask
+    :func:`_nearest_in_reach`: a tree per component, asked only by the faces inside its
+    bounding box grown by their reach. For a face that wants a face in a finite reach
+    that reach is the bound; for one that wants its nearest at any distance (``exact``,
+    a speck's faces) the bound is :func:`_upper_bounds` (through up to 32 faces of its
+    own component whose nearest outside face is known exactly). On 64 finely meshed
+    spheres of 1.3M faces (`benchmarks/component_linking.py`) asking the big tree for
+    64 more neighbours, then a tree of everything outside per component, took 18 s,
+    and 48 s with every third sphere a speck; now 7.5 s and 15 s. (Asking one tree for
+    ever more neighbours held k x faces indices: 3.4 GB for a 300k-face mesh and its
+    scaled copy.)
 
     Parameters
     ----------
@@ -299,47 +299,63 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     if n_comp < 2 or n == 0:
         return dist, idx
     exact = np.zeros(n, bool) if exact is None else np.asarray(exact, bool)
+    anywhere = exact | (not np.isfinite(reach))  # faces that want their nearest at any distance
     tree = cKDTree(centers)
-    todo = np.arange(n)
-    for k in (16, 64):
-        if k == 64 and np.isfinite(reach):
-            # The faces left that want a face in reach only go to the components
-            # that can hold one (64 more neighbours each: 14 s on 1.3M faces).
-            near = todo[~exact[todo]]
-            _nearest_in_reach(centers, comp, n_comp, near, reach, dist, idx)
-            todo = todo[exact[todo]]
-            if not todo.size:
-                return dist, idx
-        k = min(k, n)
-        d, j = tree.query(centers[todo], k=k)
-        d, j = d.reshape(todo.size, k), j.reshape(todo.size, k)
-        other = comp[j] != comp[todo][:, None]
-        found = other.any(axis=1)
-        first = np.argmax(other, axis=1)  # neighbours come sorted by distance
-        rows = np.flatnonzero(found)
-        keep = exact[todo[rows]] | (d[rows, first[rows]] <= reach)
-        dist[todo[rows[keep]]] = d[rows[keep], first[rows[keep]]]
-        idx[todo[rows[keep]]] = j[rows[keep], first[rows[keep]]]
-        # Not found yet: still wanted if exact, or if the k nearest are all within reach.
-        again = ~found & (exact[todo] | (d[:, -1] <= reach))
-        todo = todo[again]
-        if k == n or not todo.size:
-            return dist, idx
-    for c in np.unique(comp[todo]):
-        mine = todo[comp[todo] == c]
-        outside = np.flatnonzero(comp != c)
-        # (cKDTree's bound is strict; a face exactly at ``reach`` is in reach.)
-        bound = np.inf if exact[mine].any() else np.nextafter(reach, np.inf)
-        d, j = cKDTree(centers[outside]).query(centers[mine], k=1, distance_upper_bound=bound)
-        hit = np.isfinite(d) & (exact[mine] | (d <= reach))
-        dist[mine[hit]] = d[hit]
-        idx[mine[hit]] = outside[j[hit]]
+    k = min(16, n)
+    d, j = tree.query(centers, k=k)
+    d, j = d.reshape(n, k), j.reshape(n, k)
+    other = comp[j] != comp[:, None]
+    found = other.any(axis=1)
+    first = np.argmax(other, axis=1)  # neighbours come sorted by distance
+    rows = np.flatnonzero(found)
+    keep = anywhere[rows] | (d[rows, first[rows]] <= reach)
+    dist[rows[keep]] = d[rows[keep], first[rows[keep]]]
+    idx[rows[keep]] = j[rows[keep], first[rows[keep]]]
+    # Not found yet: still wanted if at any distance, or if the k nearest are all in reach.
+    todo = np.flatnonzero(~found & (anywhere | (d[:, -1] <= reach)))
+    del d, j, other
+    if k == n or not todo.size:
+        return dist, idx
+    near = todo[~anywhere[todo]]
+    if near.size:
+        _nearest_in_reach(centers, comp, n_comp, near, np.full(near.size, float(reach)), dist, idx)
+    far = todo[anywhere[todo]]
+    if far.size:
+        _nearest_in_reach(centers, comp, n_comp, far, _upper_bounds(centers, comp, tree, far),
+                          dist, idx)
     return dist, idx
 
 
+def _upper_bounds(centers, comp, tree, faces, samples=32):
+    """For each of ``faces``, a distance within which another component's face lies:
+    ``min_s |f - s| + D_s`` over up to ``samples`` faces ``s`` of its own component, with
+    ``D_s`` the exact distance from ``s`` to the nearest face outside (among its
+    ``m + 1`` nearest, ``m`` the component's size); triangle inequality."""
+    out = np.empty(faces.size)
+    own = comp[faces]
+    sizes = np.bincount(comp)
+    n = centers.shape[0]
+    for c in np.unique(own):
+        at = np.flatnonzero(own == c)
+        k = min(int(sizes[c]) + 1, n)
+        count = max(1, min(samples, 2_000_000 // k, at.size))
+        pick = faces[at[np.linspace(0, at.size - 1, count).round().astype(np.int64)]]
+        d, j = tree.query(centers[pick], k=k)
+        d, j = d.reshape(pick.size, k), j.reshape(pick.size, k)
+        first = np.argmax(comp[j] != c, axis=1)
+        reach_s = d[np.arange(pick.size), first]
+        for lo in range(0, at.size, 1 << 16):
+            block = faces[at[lo:lo + (1 << 16)]]
+            gap = np.linalg.norm(centers[block][:, None] - centers[pick][None], axis=2)
+            out[at[lo:lo + (1 << 16)]] = (gap + reach_s[None]).min(axis=1)
+    # Room for the rounding of the sums: the bound must hold in floating point too.
+    return out * (1 + 1e-9) + 1e-300
+
+
 def _nearest_in_reach(centers, comp, n_comp, faces, reach, dist, idx):
-    """For each of ``faces``, the nearest centroid of another component within
-    ``reach`` (inclusive), written into ``dist`` / ``idx`` (left inf / -1 if none).
+    """For each of ``faces``, the nearest centroid of another component within its
+    ``reach`` (an array, one per face; inclusive), written into ``dist`` / ``idx``
+    (left inf / -1 if none).
 
     One tree per component, asked only by the faces of other components inside its
     bounding box grown by ``reach`` (found through a sort on x): every face is in one
@@ -350,25 +366,30 @@ def _nearest_in_reach(centers, comp, n_comp, faces, reach, dist, idx):
     if not faces.size:
         return
     pts, own = centers[faces], comp[faces]
+    reach = np.asarray(reach, np.float64)
+    widest = float(reach.max())
     by_x = np.argsort(pts[:, 0], kind="stable")
     xs = pts[by_x, 0]
     members = np.argsort(comp, kind="stable")
     starts = np.searchsorted(comp[members], np.arange(n_comp + 1))
     best = np.full(faces.size, np.inf)
     best_j = np.full(faces.size, -1, np.int64)
-    bound = np.nextafter(reach, np.inf)  # cKDTree's bound is strict; reach is inclusive
     for c in range(n_comp):
         mine = members[starts[c]:starts[c + 1]]
         if not mine.size:
             continue
-        lo = centers[mine].min(axis=0) - reach
-        hi = centers[mine].max(axis=0) + reach
-        span = by_x[np.searchsorted(xs, lo[0], "left"):np.searchsorted(xs, hi[0], "right")]
-        inside = span[(own[span] != c) & np.all((pts[span] >= lo) & (pts[span] <= hi), axis=1)]
+        lo, hi = centers[mine].min(axis=0), centers[mine].max(axis=0)
+        span = by_x[np.searchsorted(xs, lo[0] - widest, "left"):
+                    np.searchsorted(xs, hi[0] + widest, "right")]
+        r = reach[span][:, None]
+        inside = span[(own[span] != c)
+                      & np.all((pts[span] >= lo - r) & (pts[span] <= hi + r), axis=1)]
         if not inside.size:
             continue
+        # cKDTree's bound is strict; a reach is inclusive.
+        bound = np.nextafter(float(reach[inside].max()), np.inf)
         d, j = cKDTree(centers[mine]).query(pts[inside], k=1, distance_upper_bound=bound)
-        closer = np.isfinite(d) & (d <= reach) & (d < best[inside])
+        closer = np.isfinite(d) & (d <= reach[inside]) & (d < best[inside])
         best[inside[closer]] = d[closer]
         best_j[inside[closer]] = mine[j[closer]]
     hit = best_j >= 0
