@@ -90,6 +90,8 @@ def test_a_preset_that_measures_curvature_itself_does_not_run_pymeshlabs_filter(
     assert np.array_equal(seg.labels, core.labels)
     segment_meshset(sample_path, 6)  # the default reads pymeshlab's curvatures
     assert calls == [1]
+    with pytest.raises(ParameterError, match="unknown curvature method 'bogus'"):
+        segment_meshset(sample_path, 6, preset="surface", curvature_method="bogus")
 
 
 def test_hierarchy_reads_off_coarser_levels(chain):

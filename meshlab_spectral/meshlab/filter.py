@@ -28,7 +28,8 @@ from ..core.presets import DEFAULT_PRESET, resolve_options
 from ..core.repair import prepare_mesh
 from ..core.segmentation import Segmentation, segment_prepared
 from ..errors import MeshError, ParameterError
-from .curvature import CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures
+from .curvature import (CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures,
+                        resolve_curvature_method)
 from .io import _exceptions, _pymeshlab, load_meshset, mesh_arrays, save_meshset
 from ..core.reprs import ShortRepr
 
@@ -148,6 +149,7 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
     skip_filter = bool(resolve_options(preset, options)["curvature_scale"])
+    resolve_curvature_method(curvature_method)  # a wrong name is an error even when not run
     if skip_filter:
         # The preset measures the surface's curvature itself (from the dihedral
         # angles, at a fixed scale) and never reads pymeshlab's: not running the
