@@ -148,21 +148,12 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
                         + " (repair=False / --strict refuses such meshes)")
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
-    skip_filter = bool(resolve_options(preset, options)["curvature_scale"])
-    resolve_curvature_method(curvature_method)  # a wrong name is an error even when not run
-    if skip_filter:
-        # The preset measures the surface's curvature itself (from the dihedral
-        # angles, at a fixed scale) and never reads pymeshlab's: not running the
-        # filter saves its time (4 s of 40 at 2.4M faces) and its failure modes.
-        k1 = k2 = np.zeros(prep.vertices.shape[0])
-    else:
-        k1, k2 = principal_curvatures(prep.vertices, prep.faces, curvature_method, name=name,
-                                      repair=prep.n_nonmanifold_edges > 0)
+    k1, k2, filtered = _pymeshlab_curvatures(prep, preset, options, curvature_method, name)
     t_curv, c_curv = time.perf_counter() - t, time.process_time() - c
     seg = segment_prepared(prep, k1, k2, n_segments=n_segments, preset=preset, seed=seed,
                            name=name, progress=progress, face_groups=face_groups,
                            threads=threads, **options)
-    if prep.n_nonmanifold_edges and not skip_filter:
+    if prep.n_nonmanifold_edges and filtered:
         seg.notes.append("pymeshlab's curvature is computed on a copy split at the "
                          "non-manifold edges")
     for note in seg.notes:
@@ -172,6 +163,21 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     seg.timings["checks"] += t_chk
     seg.cpu_timings["checks"] += c_chk
     return seg
+
+
+def _pymeshlab_curvatures(prep, preset, options, curvature_method, name):
+    """pymeshlab's principal curvatures of the working copy, or zeros when the preset
+    does not read them: (k1, k2, whether the filter ran)."""
+    resolve_curvature_method(curvature_method)  # a wrong name is an error even when not run
+    if resolve_options(preset, options)["curvature_scale"]:
+        # The preset measures the surface's curvature itself (from the dihedral
+        # angles, at a fixed scale) and never reads pymeshlab's: not running the
+        # filter saves its time (4 s of 40 at 2.4M faces) and its failure modes.
+        zeros = np.zeros(prep.vertices.shape[0])
+        return zeros, zeros, False
+    k1, k2 = principal_curvatures(prep.vertices, prep.faces, curvature_method, name=name,
+                                  repair=prep.n_nonmanifold_edges > 0)
+    return k1, k2, True
 
 
 _BASE_COLORS = np.array([
