@@ -119,17 +119,15 @@ def deep_model(mid, data_dir, options, preset="default"):
 
 def _summary(results, models, k_of, rule, j):
     """Mean 1-RI (over the models and their meshings), share within 1.5x, median ratio."""
-    rows = [results[(m, mesh)][rule][j] for m in models for mesh in MESHINGS
-            if (m, mesh) in results]
-    counts = np.array([c for c, _ in rows])
-    ks = np.array([k_of[m] for m in models for mesh in MESHINGS if (m, mesh) in results])
-    ratio = counts / ks
+    chosen = set(models)
+    runs = [(m, value[rule][j]) for (m, _), value in results.items() if m in chosen]
+    ratio = np.array([count / k_of[m] for m, (count, _) in runs])
+    rows = [row for _, row in runs]
     return (float(np.mean([r for _, r in rows])),
             float(np.mean((ratio <= 1.5) & (ratio >= 1 / 1.5))), float(np.median(ratio)))
 
 
 def main():
-    global MESHINGS
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared",
                                                   "psb", "psb-dev.tar.xz"))
@@ -147,16 +145,16 @@ def main():
     cat_of = {r["id"]: r["category"] for r in rows_}
     tune, hold = split_ids(table)
     models = tune + (hold if a.models == "all" else [])
-    MESHINGS = ("original",) + (VARIANTS if a.variants else ())
+    meshings = ("original",) + (VARIANTS if a.variants else ())
     folder = {"original": data_dir, **{v: os.path.join(a.variants, v) for v in VARIANTS
                                        if a.variants}}
-    tasks = [((m, mesh), (m, folder[mesh], {}, a.preset), {}) for m in models for mesh in MESHINGS]
+    tasks = [((m, mesh), (m, folder[mesh], {}, a.preset), {}) for m in models for mesh in meshings]
     results = {r.key: r.value for r in run_tasks(deep_model, tasks, a.jobs) if r.ok}
     report = {"command": "python benchmarks/auto_rules.py " + " ".join(sys.argv[1:]),
-              "preset": a.preset, "meshings": list(MESHINGS), "rules": {}}
+              "preset": a.preset, "meshings": list(meshings), "rules": {}}
     done = sorted({m for m, _ in results} & set(tune), key=int)
     lines = [f"Command: `{report['command']}`", "",
-             f"Preset {a.preset}; meshings: {', '.join(MESHINGS)} (1-RI: the mean over them).", "",
+             f"Preset {a.preset}; meshings: {', '.join(meshings)} (1-RI: the mean over them).", "",
              f"Tuning models: {len(done)} of {len(tune)}.", "",
              "| rule | threshold | 1-RI | within 1.5x of k | median count / k |", "|---|---|---|---|---|"]
     for rule, (_, thresholds) in RULES.items():
@@ -181,11 +179,11 @@ def main():
             scored = []
             for c in sorted(set(cat_of[m] for m in every)):
                 rest = [m for m in every if cat_of[m] != c]
-                inside = [m for m in every if cat_of[m] == c]
+                inside = {m for m in every if cat_of[m] == c}
                 best = min(range(len(thresholds)),
                            key=lambda i: _summary(results, rest, k_of, rule, i)[0])
-                scored += [(results[(m, mesh)][rule][best], k_of[m]) for m in inside
-                           for mesh in MESHINGS if (m, mesh) in results]
+                scored += [(value[rule][best], k_of[m]) for (m, _), value in results.items()
+                           if m in inside]
             loco = float(np.mean([r for (_, r), _ in scored]))
             loco_within = float(np.mean([2 / 3 <= c / k <= 1.5 for (c, _), k in scored]))
             report["cross_validation"][rule] = {
@@ -198,9 +196,6 @@ def main():
     fileio.write_text(os.path.join(a.out, "results.json"), json.dumps(report, indent=1))
     fileio.write_text(os.path.join(a.out, "results.md"), "\n".join(lines) + "\n")
     print("\n".join(lines))
-
-
-MESHINGS = ("original",)
 
 
 if __name__ == "__main__":
