@@ -316,13 +316,11 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     del d, j, other
     if k == n or not todo.size:
         return dist, idx
-    near = todo[~anywhere[todo]]
-    if near.size:
-        _nearest_in_reach(centers, comp, n_comp, near, np.full(near.size, float(reach)), dist, idx)
-    far = todo[anywhere[todo]]
-    if far.size:
-        _nearest_in_reach(centers, comp, n_comp, far, _upper_bounds(centers, comp, tree, far),
-                          dist, idx)
+    # Each face's bound: the reach, or (wanted at any distance) a bound known to hold one.
+    near, far = todo[~anywhere[todo]], todo[anywhere[todo]]
+    bounds = np.concatenate([np.full(near.size, float(reach)),
+                             _upper_bounds(centers, comp, tree, far)])
+    _nearest_in_reach(centers, comp, n_comp, np.concatenate([near, far]), bounds, dist, idx)
     return dist, idx
 
 
