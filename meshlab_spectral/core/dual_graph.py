@@ -279,7 +279,7 @@ def _cross_component_nearest(centers, comp, n_comp, reach=np.inf, exact=None):
     own component whose nearest outside face is known exactly). On 64 finely meshed
     spheres of 1.3M faces (`benchmarks/component_linking.py`) asking the big tree for
     64 more neighbours, then a tree of everything outside per component, took 18 s,
-    and 48 s with every third sphere a speck; now 7.5 s and 15 s. (Asking one tree for
+    and 48 s with every third sphere a speck; now 7.8 s and 15.7 s. (Asking one tree for
     ever more neighbours held k x faces indices: 3.4 GB for a 300k-face mesh and its
     scaled copy.)
 
