@@ -34,3 +34,45 @@ def test_face_quantities_do_not_depend_on_the_block_size(monkeypatch):
     for a, b in zip(whole, blocks):
         assert np.array_equal(a, b)
     assert abs(whole[0].sum() - 4 * np.pi) < 0.03 * 4 * np.pi
+
+
+def test_index_dtype_narrows_only_while_indices_fit():
+    assert chunks.index_dtype(0) is np.int32
+    assert chunks.index_dtype(2**31 - 1) is np.int32
+    assert chunks.index_dtype(2**31) is np.int64
+
+
+def test_working_copy_index_arrays_are_int32_and_give_the_same_adjacency():
+    # The narrow index arrays must describe the same graph as int64 ones: compare
+    # with the adjacency of the same faces given as int64 (dtype must not matter).
+    from meshlab_spectral.core.repair import prepare_mesh
+    v, f = synthetic.torus(n_major=24, n_minor=12)[:2]
+    prep = prepare_mesh(v, f.astype(np.int64))
+    assert prep.faces.dtype == np.int32
+    assert prep.adjacency.pairs.dtype == np.int32 and prep.adjacency.edges.dtype == np.int32
+    wide = face_adjacency(prep.faces.astype(np.int64))
+    assert np.array_equal(wide.pairs, prep.adjacency.pairs)
+    assert np.array_equal(wide.edges, prep.adjacency.edges)
+
+
+@pytest.mark.parametrize("drop", [0, 7])
+def test_curvature_copy_numbers_vertices_as_unique_does(drop):
+    # Oracle: np.unique(faces, return_inverse=True), the numbering the copy had before.
+    from meshlab_spectral.meshlab.curvature import _curvature_copy
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(40, 3))
+    f = rng.integers(0, 40, size=(60, 3))
+    f[f < drop] = drop  # vertices 0..drop-1 unreferenced
+    used, cv, cf = _curvature_copy(v, f)
+    u, inv = np.unique(f, return_inverse=True)
+    assert np.array_equal(used, u)
+    assert np.array_equal(cv, v[u])
+    assert np.array_equal(cf, inv.reshape(f.shape)) and cf.dtype == np.int32
+
+
+def test_compact_ids_is_uniques_inverse():
+    rng = np.random.default_rng(11)
+    ids = rng.integers(0, 30, size=200) * 3  # gaps: most ids in 0..89 are absent
+    got = chunks.compact_ids(ids, 90)
+    assert np.array_equal(got, np.unique(ids, return_inverse=True)[1])
+    assert got.dtype == np.int64

@@ -97,3 +97,11 @@ def test_pymeshlab_saddle_center():
     c = len(v) // 2
     assert k1[c] == pytest.approx(2.0, rel=0.02) and k2[c] == pytest.approx(-2.0, rel=0.02)
     assert shp.shape_index(k1, k2)[c] == pytest.approx(0.5, abs=1e-3)
+
+
+def test_corner_mean_is_numpys_mean_over_the_corners_bit_for_bit():
+    from meshlab_spectral.core.shape_index import corner_mean
+    rng = np.random.default_rng(5)
+    f = rng.integers(0, 50, size=(200, 3)).astype(np.int32)
+    for values in (rng.normal(size=50) * 1e3, rng.normal(size=(50, 3))):
+        assert np.array_equal(corner_mean(values, f), values[f].mean(axis=1))

@@ -14,10 +14,34 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["ROWS_PER_BLOCK", "by_rows"]
+__all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids"]
 
 #: Faces per block: 2^18 rows keep a (rows, 3, 3) float64 gather at 19 MB.
 ROWS_PER_BLOCK = 1 << 18
+
+
+def index_dtype(n: int) -> type:
+    """The integer type of indices into ``n`` items: int32 while they fit (half the
+    bytes of the per-face and per-edge index arrays kept for a whole run), else int64."""
+    return np.int32 if int(n) <= np.iinfo(np.int32).max else np.int64
+
+
+def compact_ids(ids: np.ndarray, n: int) -> np.ndarray:
+    """``np.unique(ids, return_inverse=True)[1]`` for ids in 0..n-1, by counting:
+    each id's rank among the distinct ids (0..m-1, in id order), without a sort.
+
+    Parameters
+    ----------
+    ids : (k,) int array, values in 0..n-1.
+    n : int
+
+    Returns
+    -------
+    (k,) int64 array.
+    """
+    present = np.bincount(ids, minlength=n) > 0
+    rank = np.cumsum(present) - 1
+    return rank[ids]
 
 
 def by_rows(formula: Callable[[slice], np.ndarray], n_rows: int,

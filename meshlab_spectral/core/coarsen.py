@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from .chunks import by_rows
+from .chunks import by_rows, compact_ids
 from .reprs import ShortRepr
 
 __all__ = ["Coarsening", "aggregate_graph", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
@@ -171,8 +171,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
         best = best_neighbour(lambda r, c: fits(r, c, 2.0))
         join = lonely & (best >= 0) & (partner[np.maximum(best, 0)] >= 0)
         rep[join] = rep[best[join]]
-    _, groups = np.unique(rep, return_inverse=True)
-    return groups.astype(np.int64)
+    return compact_ids(rep, n)
 
 
 def aggregate_graph(a, groups, m):

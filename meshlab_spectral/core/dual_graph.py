@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-from .chunks import by_rows
+from .chunks import by_rows, index_dtype
 from .reprs import ShortRepr
 from .shape_index import face_centers, mesh_scale
 
@@ -37,15 +37,15 @@ class FaceAdjacency(ShortRepr):
 
     Attributes
     ----------
-    pairs : (n_pairs, 2) int64 array
+    pairs : (n_pairs, 2) int array (int32 below 2**31 faces)
         Face indices ``(f, g)``, ``f < g``, sharing a manifold edge.
-    edges : (n_pairs, 2) int64 array
+    edges : (n_pairs, 2) int array (int32 below 2**31 vertices)
         The shared edge's vertex indices, ``edges[:, 0] < edges[:, 1]``.
     n_boundary_edges : int
         Edges used by one face.
-    nonmanifold_edges : (n, 2) int64 array
+    nonmanifold_edges : (n, 2) int array
         Edges used by three or more faces.
-    boundary_edges : (n_boundary_edges, 2) int64 array, the vertices of each boundary edge.
+    boundary_edges : (n_boundary_edges, 2) int array, the vertices of each boundary edge.
     boundary_faces : (n_boundary_edges,) int64 array, the face of each boundary edge.
     nonmanifold_faces : list of int64 arrays, the faces around each non-manifold edge.
     """
@@ -98,8 +98,11 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     keep = pairs[:, 0] != pairs[:, 1]
     pairs, two = pairs[keep], two[keep]
 
+    pairs = pairs.astype(index_dtype(n_faces))
+    vertex_id = index_dtype(int(span))
+
     def vertices_of(at):
-        return np.stack([key[at] // span, key[at] % span], axis=1)
+        return np.stack([key[at] // span, key[at] % span], axis=1).astype(vertex_id)
 
     many = starts[counts > 2]
     one = starts[counts == 1]
@@ -174,14 +177,14 @@ class FaceLinks(ShortRepr):
 
     Attributes
     ----------
-    pairs : (n_links, 2) int64 array of face indices.
+    pairs : (n_links, 2) int array of face indices (int32 below 2**31 faces).
     lengths : (n_links,) float64 array, the boundary length a cut through the
         link stands for (the shared edge; sqrt of the smaller face's area for
         links without an edge).
     kind : (n_links,) int8 array: EDGE (a manifold edge), FAN (two faces around
         a non-manifold edge), NEAR (faces of two components within reach of
         each other), SPECK (a small component held by its nearest neighbour).
-    edges : (n_links, 2) int64 array, the vertices of the shared edge of EDGE
+    edges : (n_links, 2) int array, the vertices of the shared edge of EDGE
         links (``FaceAdjacency.edges``), -1 for the other kinds.
     """
 
@@ -197,7 +200,7 @@ def manifold_links(vertices, adjacency):
     e = adjacency.edges
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) if e.size else np.zeros(0)
     return FaceLinks(adjacency.pairs, length, np.zeros(adjacency.pairs.shape[0], np.int8),
-                     np.asarray(e, np.int64).reshape(-1, 2))
+                     np.asarray(e).reshape(-1, 2))
 
 
 def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fraction=0.01,
@@ -258,9 +261,9 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
                 pairs.append(np.stack([idx, j[idx]], axis=1))
                 lengths.append(np.sqrt(np.minimum(areas[idx], areas[j[idx]])))
                 kinds.append(np.full(idx.size, kind, np.int8))
-    p = np.concatenate(pairs).astype(np.int64)
+    p = np.concatenate(pairs).astype(index_dtype(n))
     p.sort(axis=1)
-    edges = np.full((p.shape[0], 2), -1, np.int64)
+    edges = np.full((p.shape[0], 2), -1, base.edges.dtype)
     edges[:base.edges.shape[0]] = base.edges
     return FaceLinks(p, np.concatenate(lengths).astype(np.float64), np.concatenate(kinds), edges)
 

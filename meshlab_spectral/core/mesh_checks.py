@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MeshError
+from .chunks import index_dtype
 
 __all__ = ["check_arrays", "unit_scale"]
 
@@ -33,7 +34,7 @@ def check_arrays(vertices, faces, name="input"):
     Returns
     -------
     vertices : (n_vertices, 3) float64 array
-    faces : (n_faces, 3) int64 array
+    faces : (n_faces, 3) int32 array (int64 beyond 2**31 - 1 vertices)
     """
     v = np.asarray(vertices)
     f = np.asarray(faces)
@@ -52,7 +53,6 @@ def check_arrays(vertices, faces, name="input"):
         else:
             raise MeshError(f"mesh {name}: face indices are not integers ({f.dtype})")
     v = v.astype(np.float64, copy=False)
-    f = f.astype(np.int64, copy=False)
     bad_v = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
     if bad_v.size:
         raise MeshError(f"mesh {name}: {bad_v.size} of {v.shape[0]} vertices have NaN or inf "
@@ -61,7 +61,8 @@ def check_arrays(vertices, faces, name="input"):
     if bad_f.size:
         raise MeshError(f"mesh {name}: {bad_f.size} of {f.shape[0]} faces index missing vertices "
                         f"(valid 0..{v.shape[0] - 1}; first bad faces: {_first(bad_f)})")
-    return v, f
+    # Checked in the input's own integer type (an int64 copy would be 24 bytes per face).
+    return v, f.astype(index_dtype(v.shape[0]), copy=False)
 
 
 def unit_scale(vertices):

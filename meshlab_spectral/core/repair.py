@@ -38,7 +38,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
-from .chunks import by_rows
+from .chunks import by_rows, index_dtype
 from .dual_graph import face_adjacency, similarity_matrix
 from .mesh_checks import check_arrays, unit_scale
 from .shape_index import face_areas
@@ -60,7 +60,7 @@ class PreparedMesh(ShortRepr):
     Attributes
     ----------
     vertices : (n_working_vertices, 3) float64 array, input units.
-    faces : (n_working_faces, 3) int64 array, consistently oriented.
+    faces : (n_working_faces, 3) int array (int32 below 2**31 vertices), consistently oriented.
     input_face : (n_working_faces,) int64 array, the input face of each working face.
     vertex_map : (n_input_vertices,) int64 array, working vertex of each input
         vertex (-1 for unreferenced ones).
@@ -213,7 +213,7 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
 
     # Compact the working vertices.
     wv_ids = _used(wf, v.shape[0])
-    new_id = np.full(v.shape[0], -1, np.int64)
+    new_id = np.full(v.shape[0], -1, index_dtype(v.shape[0]))
     new_id[wv_ids] = np.arange(wv_ids.size)
     wf = new_id[wf]
     wv = v[wv_ids]
@@ -371,7 +371,8 @@ def _orient(v, f, adj, areas0):
         if bad.any():
             notes.append(f"{int(bad.sum())} edges cannot be oriented consistently (a "
                          "Moebius-like component): orientation stays partly inconsistent there")
-    f = np.where(flip[:, None], f[:, ::-1], f)
+    if flip.any():  # (np.where would copy every face for nothing on a consistent mesh)
+        f = np.where(flip[:, None], f[:, ::-1], f)
     # Whole components: closed ones outward, open ones as most of their input area was.
     is_open = np.bincount(comp[adj.boundary_faces], minlength=n_comp) > 0
 
@@ -384,7 +385,7 @@ def _orient(v, f, adj, areas0):
     flipped_area = np.bincount(comp, weights=areas0 * flip, minlength=n_comp)
     comp_area = np.bincount(comp, weights=areas0, minlength=n_comp)
     reverse = np.where(is_open, flipped_area > 0.5 * comp_area, volume < 0)
-    f = np.where(reverse[comp][:, None], f[:, ::-1], f)
+    f = np.where(reverse[comp][:, None], f[:, ::-1], f) if reverse.any() else f
     flipped = flip ^ reverse[comp]
     if flipped.any():
         inward = int((~is_open & (volume < 0)).sum())

@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 __all__ = [
     "sort_principal_curvatures",
     "face_principal_curvatures",
+    "corner_mean",
     "shape_index",
     "curvedness",
     "face_areas",
@@ -88,8 +89,18 @@ def face_principal_curvatures(faces: ArrayLike, k1: ArrayLike,
     fk1, fk2 : (n_faces,) float64 arrays, still ``fk1 >= fk2``.
     """
     faces = np.asarray(faces)
-    return (np.asarray(k1, np.float64)[faces].mean(axis=1),
-            np.asarray(k2, np.float64)[faces].mean(axis=1))
+    return (corner_mean(np.asarray(k1, np.float64), faces),
+            corner_mean(np.asarray(k2, np.float64), faces))
+
+
+def corner_mean(values: np.ndarray, faces: np.ndarray) -> Floats:
+    """The mean of a per-vertex quantity (n_vertices,) or (n_vertices, d) over each
+    face's three corners: (n_faces,) or (n_faces, d).
+
+    Summed corner by corner, as ``values[faces].mean(axis=1)`` sums them (the same
+    bits), without its (n_faces, 3, d) gather and slow middle-axis reduction (3x).
+    """
+    return (values[faces[:, 0]] + values[faces[:, 1]] + values[faces[:, 2]]) / 3.0
 
 
 def shape_index(k1: ArrayLike, k2: ArrayLike) -> Floats:
@@ -135,7 +146,7 @@ def face_centers(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     """Face centroids (the mean of the three corners), shape (n_faces, 3)."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
-    return by_rows(lambda rows: v[f[rows]].mean(axis=1), f.shape[0])
+    return by_rows(lambda rows: corner_mean(v, f[rows]), f.shape[0])
 
 
 def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None) -> float:

@@ -36,9 +36,20 @@ SDQF_MIN_COMPONENT_FACES = 50
 
 
 def _curvature_copy(vertices, faces):
-    """Compact copy with only referenced vertices (the filters drop the others)."""
-    used, inverse = np.unique(faces, return_inverse=True)
-    return used, vertices[used], inverse.reshape(faces.shape).astype(np.int32)
+    """Compact copy with only referenced vertices (the filters drop the others).
+
+    A count per vertex, not ``np.unique(faces, return_inverse=True)``: the same
+    numbering (referenced vertices in their order) without sorting every corner
+    (1.4 s at 2.4M faces), and no copy when every vertex is used (the working copy).
+    """
+    f = np.asarray(faces)
+    referenced = np.bincount(f.ravel(), minlength=vertices.shape[0]).astype(bool)
+    if referenced.all():
+        return np.arange(vertices.shape[0]), vertices, f.astype(np.int32, copy=False)
+    used = np.flatnonzero(referenced)
+    new_id = np.full(vertices.shape[0], -1, np.int32)
+    new_id[used] = np.arange(used.size, dtype=np.int32)
+    return used, vertices[used], new_id[f]
 
 
 def _unit_scale(vertices):
