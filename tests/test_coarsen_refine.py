@@ -43,6 +43,52 @@ def test_coarsening_preserves_cut_and_volume_exactly():
         assert connected_components(a[idx][:, idx])[0] == 1
 
 
+@pytest.mark.parametrize("equal_area", [False, True])
+def test_a_coarsening_continued_from_shared_rounds_is_the_one_call_coarsening(equal_area):
+    # The consensus shares the rounds down to 8 x target: with salt 0 the continued
+    # coarsening must be the plain one (groups and weights bit for bit); another salt
+    # must give other aggregates (else there is nothing to choose among).
+    v, f, a = sphere_graph()
+    vol = np.asarray(a.sum(axis=1)).ravel()
+    area = np.random.default_rng(2).uniform(0.5, 1.5, len(f))
+    one = coarsen_graph(a, vol, area, target=60, equal_area=equal_area)
+    shared = coarsen_graph(a, vol, area, target=60, equal_area=equal_area, stop=480)
+    assert shared.adjacency.shape[0] > one.adjacency.shape[0]
+    go_on = coarsen_graph(None, None, None, 60, equal_area=equal_area, start=shared,
+                          total_area=float(area.sum()))
+    assert np.array_equal(go_on.groups, one.groups)
+    assert (go_on.adjacency != one.adjacency).nnz == 0
+    other = coarsen_graph(None, None, None, 60, equal_area=equal_area, salt=1, start=shared,
+                          total_area=float(area.sum()))
+    assert rand_index_error(other.groups, one.groups) > 0
+
+
+def test_area_rand_error_by_hand():
+    from meshlab_spectral.core.stages import area_rand_error
+    # Areas 1, 1, 2 (fractions 1/4, 1/4, 1/2); a = {0,1}{2}, b = {0}{1,2}.
+    # Together in a only: (0,1) drawn in either order, 2 * 1/4 * 1/4 = 1/8; together in b
+    # only: (1,2), 2 * 1/4 * 1/2 = 1/4; total 3/8.
+    a, b, w = np.array([0, 0, 1]), np.array([0, 1, 1]), np.array([1.0, 1.0, 2.0])
+    assert area_rand_error(a, b, w) == pytest.approx(3 / 8)
+    assert area_rand_error(a, a, w) == pytest.approx(0.0)
+
+
+def test_medoid_is_the_hierarchy_the_others_agree_with():
+    from meshlab_spectral.core.stages import _medoid
+
+    class Levels:  # a hierarchy's labels(k): the first k-1 "cuts" of a label array
+        def __init__(self, lab):
+            self.lab, self.max_segments = np.asarray(lab), 3
+
+        def labels(self, k):
+            return np.minimum(self.lab, k - 1)
+
+    near = [0, 0, 1, 1, 2, 2]
+    hs = [Levels([0, 1, 1, 2, 2, 2]), Levels(near), Levels([0, 0, 1, 1, 1, 2]), Levels(near)]
+    maps = [np.arange(6)] * 4
+    assert _medoid(hs, maps, np.ones(6)) == 1  # the first of the two that agree
+
+
 def _cut(a, lab):
     coo = sp.coo_matrix(a)
     return coo.data[lab[coo.row] != lab[coo.col]].sum() / 2

@@ -86,6 +86,18 @@ def test_a_count_gives_exactly_that_level_of_the_automatic_run(sample_path):
         assert np.array_equal(fixed.labels, auto.labels_at(k)), k
 
 
+def test_the_consensus_keeps_a_count_at_the_automatic_level(sample_path):
+    # With several coarsenings the medoid is chosen on levels 2..8 whatever the count:
+    # -k K is still level K of the automatic run (a choice made at level K would not be).
+    from meshlab_spectral.meshlab.filter import segment_meshset
+
+    options = dict(ONE, consensus=3)
+    auto = segment_meshset(sample_path, None, **options)
+    for k in sorted({2, 3, 5, 8, auto.n_segments}):
+        fixed = segment_meshset(sample_path, k, **options)
+        assert np.array_equal(fixed.labels, auto.labels_at(k)), k
+
+
 @pytest.mark.skipif(_wild_models() is None, reason="../shared/wild is not on this machine")
 @pytest.mark.parametrize("name", ["cow.obj", "spot.obj", "teapot.obj", "alligator.obj",
                                   "beetle.obj", "fandisk.obj"])

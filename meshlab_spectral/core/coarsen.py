@@ -82,7 +82,7 @@ def _row_argmax_of_entries(row, col, val, n):
     return best
 
 
-def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
+def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, salt=0):
     """One round of heavy-edge matching (pairs, plus leftovers joining a neighbour).
 
     Each pass matches the free nodes that are each other's most similar free
@@ -99,6 +99,8 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
     area, max_area : (n,) float array and float, optional: no two nodes whose
         areas add up to more than ``max_area`` are merged (aggregates of nearly
         equal area: a finely meshed region does not get more of them).
+    salt : int, another deterministic tie-break among edges of about equal weight
+        (0: the plain one); a perturbed coarsening for :func:`coarsen_graph`'s callers.
 
     Returns
     -------
@@ -129,6 +131,8 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None):
         h ^= hi
         del hi
         h %= 1000003  # ((lo * 2654435761) ^ (hi * 40503)) % 1000003
+        if salt:
+            h = (h * (2 * salt + 1) + 7919 * salt) % 1000003
         # Weights within 25 % of each other count as equal and the hash decides:
         # smoothly varying weights would otherwise make every node point "uphill"
         # and few choices would be mutual. Much weaker (concave) edges still lose.
@@ -185,7 +189,8 @@ def aggregate_graph(a, groups, m):
     return c
 
 
-def coarsen_graph(adjacency, volume, area, target, max_rounds=30, equal_area=False):
+def coarsen_graph(adjacency, volume, area, target, max_rounds=30, equal_area=False, salt=0,
+                  stop=None, start=None, total_area=None):
     """Coarsen until at most ``target`` nodes remain (or matching stalls).
 
     Parameters
@@ -200,22 +205,33 @@ def coarsen_graph(adjacency, volume, area, target, max_rounds=30, equal_area=Fal
         than 1.5x the total area / ``target``, so the number of aggregates in a
         region follows its area, not its triangle count (faces larger than that
         stay single).
+    salt : int, the matching's tie-break (:func:`heavy_edge_matching`).
+    stop : int, optional, stop at this many nodes instead (the aggregate sizes still
+        follow ``target``): rounds shared by several coarsenings to ``target``.
+    start : Coarsening, optional, the coarsening of ``adjacency`` to go on from (then
+        ``adjacency``, ``volume`` and ``area`` are ignored): these rounds continue it, as
+        one call without ``stop`` would have.
+    total_area : float, optional, the fine nodes' total area (with ``start``: the sum
+        the first call made, so that the aggregate sizes are bit for bit the same).
 
     Returns
     -------
     Coarsening
     """
-    a = sp.csr_matrix(adjacency, dtype=np.float64)
-    n = a.shape[0]
-    groups = np.arange(n, dtype=np.int64)
-    vol = np.asarray(volume, np.float64).copy()
-    ar = np.asarray(area, np.float64).copy()
-    total = float(ar.sum())
+    if start is None:
+        a = sp.csr_matrix(adjacency, dtype=np.float64)
+        groups = np.arange(a.shape[0], dtype=np.int64)
+        vol = np.asarray(volume, np.float64).copy()
+        ar = np.asarray(area, np.float64).copy()
+    else:
+        a, groups, vol, ar = start.adjacency, start.groups, start.volume, start.area
+    total = float(ar.sum()) if total_area is None else float(total_area)
+    stop = target if stop is None else stop
     for _ in range(max_rounds):
         m_now = a.shape[0]
-        if m_now <= target:
+        if m_now <= stop:
             break
-        g = heavy_edge_matching(a, vol, area=ar,
+        g = heavy_edge_matching(a, vol, area=ar, salt=salt,
                                 max_area=1.5 * total / target if equal_area else None)
         m = int(g.max()) + 1
         if m > 0.95 * m_now:  # matching stalled

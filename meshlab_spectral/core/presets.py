@@ -37,6 +37,7 @@ OPTION_DOCS = {
     "normalize_rows": "Ng-Jordan-Weiss row normalisation of the embedding",
     "multi_sweep": "sweep every embedding column and keep the best cut",
     "directions": "with multi_sweep, also sweep along this many fixed directions of the embedding (combinations of its eigenvectors), so the best cut does not depend on how eigenvectors of nearly equal eigenvalues turned (0 = the eigenvectors only)",
+    "consensus": "with one_hierarchy and coarsening: build the hierarchy on this many coarsenings (tie-breaks of the matching; the finer rounds shared) and keep the medoid, the one that agrees most with the others over levels 2-8 (area-weighted Rand index), so which near-tied cut wins does not follow one coarsening's noise (1 = one coarsening)",
     "near_tie": "cuts whose ratio is within this fraction of the cheapest are tied, within a part and between parts: the one with the larger smaller side wins (0 = the cheapest)",
     "split_order": "which part to split next: faces | area | cheeger",
     "forced_score": "target count: a leaf whose best cut scores above this has no natural boundary (forced cut)",
@@ -79,6 +80,7 @@ _PRESETS = {
         multi_sweep=False,
         near_tie=0.0,
         directions=0,
+        consensus=1,
         split_order="faces",
         min_fraction=0.0,
         max_score=0.15,
@@ -193,9 +195,16 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: ramps 0.25-1, 0.5-1, 0-1.5, 0.75-1.5, 0.5-2, 1-2, 1-3, 2-4: 0.116 to 0.124),
 #: held-out 0.127 -> 0.121; at the target k the mean over the originals and their
 #: copies goes 0.099 -> 0.096 (benchmarks/results/retriangulation_surface, _auto).
+#: Five coarsenings and the medoid hierarchy (consensus=5): the aggregates follow the
+#: triangles, so which of two near-tied cuts wins followed them too (the same mesh with
+#: another tie-break of the matching changed parts by more than 0.10 on a fifth of the
+#: models that move on a copy). On the 190 development models at the target k the mean over
+#: the originals and their four copies goes 0.096 -> 0.095 (originals 0.095 both), models
+#: changing parts on the half-refined copies 12 -> 8 %, on the locally refined ones 10 -> 7 %;
+#: automatic 0.117 -> 0.116; 1.7x the benchmark's time (docs/results.md "Consensus").
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
                            volume="area", one_hierarchy=True, forced_score=0.2,
-                           band_curvedness=(0.5, 1.5),
+                           band_curvedness=(0.5, 1.5), consensus=5,
                            coarsen_by="area")  # (volume="area" implies it; stated here)
 
 #: Read-only: a preset's values never change at run time (``paper`` never
@@ -292,6 +301,7 @@ _CHECKS = {
     "multi_sweep": _flag,
     "near_tie": _number(0, 1),
     "directions": _number(0, 256, integer=True),
+    "consensus": _number(1, 64, integer=True),
     "split_order": _choice("faces", "area", "cheeger"),
     "min_fraction": _number(0, 0.5),
     "forced_score": _number(0, lo_open=True, inf=True),

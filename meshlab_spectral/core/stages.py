@@ -268,36 +268,107 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         base_area = np.bincount(groups, weights=areas, minlength=m)
         base_volume = np.bincount(groups, weights=face_volume, minlength=m)
         base_faces = np.bincount(groups, minlength=m)
-    graph, g_area, g_volume, node_faces, coarse = base, base_area, base_volume, base_faces, None
+
+    def recurse(graph, g_area, g_volume, lengths, node_faces, count, report=True):
+        return recursive_bisection(
+            graph, count, area=g_area, volume=g_volume, split_order=params["split_order"],
+            n_vectors=int(params["n_vectors"]), solver=params["solver"], seed=seed,
+            min_faces=min_faces, max_score=float(params["max_score"]),
+            max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
+            normalize=bool(params["normalize_rows"]),
+            progress=progress if report else None, node_faces=node_faces,
+            balance=float(params["balance"]),
+            forced_score=params["forced_score"], forced_balance=params["forced_balance"],
+            size=g_area / cell if by_area else None,
+            min_size=min_area * total_area / cell if by_area else None,
+            mass=g_area if by_area else None, lengths=lengths, explore=float(params["explore"]),
+            stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]),
+            near_tie=float(params["near_tie"]),
+            directions=int(params["directions"]))
+
+    coarse = None
     # Coarsen only when every requested part can still hold many aggregates.
     if params["coarsen"] and n_faces > params["coarsen_above"] \
             and (n_segments is None or n_segments * 10 <= params["coarsen"]):
         vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
-        coarse = coarsen_graph(base, vol, base_area, int(params["coarsen"]),
-                               equal_area=by_area or params["coarsen_by"] == "area")
-        graph, g_area, g_volume = coarse.adjacency, coarse.area, coarse.volume
-        plain = aggregate_graph(plain, coarse.groups, graph.shape[0])
-        node_faces = np.bincount(coarse.groups, weights=base_faces,
-                                 minlength=graph.shape[0]).astype(np.int64)
-    watch.lap("coarsen")
-    hier = recursive_bisection(
-        graph, n_segments, area=g_area, volume=g_volume, split_order=params["split_order"],
-        n_vectors=int(params["n_vectors"]), solver=params["solver"], seed=seed,
-        min_faces=min_faces, max_score=float(params["max_score"]),
-        max_segments=int(params["max_segments"]), multi_sweep=bool(params["multi_sweep"]),
-        normalize=bool(params["normalize_rows"]),
-        progress=progress, node_faces=node_faces, balance=float(params["balance"]),
-        forced_score=params["forced_score"], forced_balance=params["forced_balance"],
-        size=g_area / cell if by_area else None,
-        min_size=min_area * total_area / cell if by_area else None,
-        mass=g_area if by_area else None, lengths=plain, explore=float(params["explore"]),
-        stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]),
-        near_tie=float(params["near_tie"]),
-        directions=int(params["directions"]))
+        equal_area = by_area or params["coarsen_by"] == "area"
+        runs = int(params["consensus"]) if params["one_hierarchy"] else 1
+        coarsenings = _coarsenings(base, vol, base_area, int(params["coarsen"]), equal_area, runs)
+
+        def on(c, count, report=True):
+            m = c.adjacency.shape[0]
+            faces = np.bincount(c.groups, weights=base_faces, minlength=m).astype(np.int64)
+            return recurse(c.adjacency, c.area, c.volume, aggregate_graph(plain, c.groups, m),
+                           faces, count, report)
+
+        watch.lap("coarsen")
+        coarse = coarsenings[0]
+        if runs > 1:
+            # Every coarsening's first 8 levels, whatever the count asked (the choice must
+            # not depend on it: -k K stays level K of the automatic run).
+            def probe(c):
+                try:
+                    return on(c, _CONSENSUS_LEVELS, report=False)
+                except ParameterError:  # fewer parts possible: what the automatic run makes
+                    return on(c, None, report=False)
+
+            coarse = coarsenings[_medoid([probe(c) for c in coarsenings],
+                                         [c.groups for c in coarsenings], base_area)]
+        hier = on(coarse, n_segments)
+    else:
+        watch.lap("coarsen")
+        hier = recurse(base, base_area, base_volume, plain, base_faces, n_segments)
     if coarse is not None:
         hier.face_map = coarse.groups
     watch.lap("cuts")
     return hier, base, base_area, groups, coarse
+
+
+def _coarsenings(base, volume, area, target, equal_area, runs):
+    """``runs`` coarsenings of ``base`` to ``target`` aggregates: the plain one (salt 0,
+    what one run gives) and ``runs - 1`` with other tie-breaks of the matching. The
+    rounds down to 8 x ``target`` nodes are shared (they are most of the time, and the
+    last rounds decide where the aggregate boundaries fall)."""
+    if runs == 1:
+        return [coarsen_graph(base, volume, area, target, equal_area=equal_area)]
+    total = float(np.asarray(area, np.float64).sum())
+    shared = coarsen_graph(base, volume, area, target, equal_area=equal_area, stop=8 * target)
+    return [coarsen_graph(None, None, None, target, equal_area=equal_area, salt=salt,
+                          start=shared, total_area=total) for salt in range(runs)]
+
+
+def area_rand_error(a, b, weight):
+    """The probability that two points drawn by ``weight`` (area) are in one part in one
+    labelling and in two in the other: the Rand index's error, area-weighted (so it does
+    not depend on how the surface is triangulated). ``a``, ``b``: (n,) labels 0..k-1."""
+    w = np.asarray(weight, np.float64) / float(np.sum(weight))
+    kb = int(b.max()) + 1
+    joint = np.bincount(a.astype(np.int64) * kb + b, weights=w)
+    rows, cols = np.bincount(a, weights=w), np.bincount(b, weights=w)
+    return float(max((rows ** 2).sum() + (cols ** 2).sum() - 2 * (joint ** 2).sum(), 0.0))
+
+
+#: The levels the consensus compares (2..8: where the first, largest parts are decided).
+_CONSENSUS_LEVELS = 8
+
+
+def _medoid(hierarchies, maps, area, deepest=_CONSENSUS_LEVELS):
+    """Index of the hierarchy that agrees most with the others: the least sum of
+    :func:`area_rand_error` over levels 2..``deepest`` (those both have; ties: the first).
+    ``maps[i]``: each base node's node in hierarchy i."""
+    def level(i, k):
+        return hierarchies[i].labels(k)[maps[i]]
+
+    n = len(hierarchies)
+    depth = [min(h.max_segments, deepest) for h in hierarchies]
+    cost = np.zeros(n)
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = sum(area_rand_error(level(i, k), level(j, k), area)
+                    for k in range(2, min(depth[i], depth[j]) + 1))
+            cost[i] += d
+            cost[j] += d
+    return int(np.argmin(cost))
 
 
 class Postprocess:
