@@ -295,11 +295,14 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         runs = int(params["consensus"]) if params["one_hierarchy"] else 1
         coarsenings = _coarsenings(base, vol, base_area, int(params["coarsen"]), equal_area, runs)
 
-        def on(c, count, report=True):
+        def on(c, count, probe=False):
+            # A probe records no cut lengths (they change no label; aggregating the
+            # full-size lengths matrix for each of them was the probes' largest cost).
             m = c.adjacency.shape[0]
             faces = np.bincount(c.groups, weights=base_faces, minlength=m).astype(np.int64)
-            return recurse(c.adjacency, c.area, c.volume, aggregate_graph(plain, c.groups, m),
-                           faces, count, report)
+            return recurse(c.adjacency, c.area, c.volume,
+                           None if probe else aggregate_graph(plain, c.groups, m),
+                           faces, count, report=not probe)
 
         watch.lap("coarsen")
         coarse = coarsenings[0]
@@ -308,9 +311,9 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
             # not depend on it: -k K stays level K of the automatic run).
             def probe(c):
                 try:
-                    return on(c, _CONSENSUS_LEVELS, report=False)
+                    return on(c, _CONSENSUS_LEVELS, probe=True)
                 except ParameterError:  # fewer parts possible: what the automatic run makes
-                    return on(c, None, report=False)
+                    return on(c, None, probe=True)
 
             coarse = coarsenings[_medoid([probe(c) for c in coarsenings],
                                          [c.groups for c in coarsenings], base_area)]
@@ -340,8 +343,11 @@ def _coarsenings(base, volume, area, target, equal_area, runs):
 def area_rand_error(a, b, weight):
     """The probability that two points drawn by ``weight`` (area) are in one part in one
     labelling and in two in the other: the Rand index's error, area-weighted (so it does
-    not depend on how the surface is triangulated). ``a``, ``b``: (n,) labels 0..k-1."""
-    w = np.asarray(weight, np.float64) / float(np.sum(weight))
+    not depend on how the surface is triangulated; the benchmark's unweighted pair count
+    is :func:`~meshlab_spectral.evaluation.metrics.rand_index_error`). ``a``, ``b``: (n,)
+    labels 0..k-1."""
+    w = np.asarray(weight, np.float64)
+    w = w / float(w.sum())
     kb = int(b.max()) + 1
     joint = np.bincount(a.astype(np.int64) * kb + b, weights=w)
     rows, cols = np.bincount(a, weights=w), np.bincount(b, weights=w)
@@ -356,19 +362,21 @@ def _medoid(hierarchies, maps, area, deepest=_CONSENSUS_LEVELS):
     """Index of the hierarchy that agrees most with the others: the least sum of
     :func:`area_rand_error` over levels 2..``deepest`` (those both have; ties: the first).
     ``maps[i]``: each base node's node in hierarchy i."""
-    def level(i, k):
-        return hierarchies[i].labels(k)[maps[i]]
-
     n = len(hierarchies)
     depth = [min(h.max_segments, deepest) for h in hierarchies]
-    cost = np.zeros(n)
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = sum(area_rand_error(level(i, k), level(j, k), area)
-                    for k in range(2, min(depth[i], depth[j]) + 1))
-            cost[i] += d
-            cost[j] += d
-    return int(np.argmin(cost))
+    pair_cost = np.zeros((n, n))
+    for k in range(2, max(depth) + 1):
+        # Each hierarchy's level k on the base nodes once (n_base values each), for all pairs.
+        have = [i for i in range(n) if depth[i] >= k]
+        labels = {i: hierarchies[i].labels(k)[maps[i]] for i in have}
+        for x, i in enumerate(have):
+            for j in have[x + 1:]:
+                pair_cost[i, j] += area_rand_error(labels[i], labels[j], area)
+        del labels
+    cost = pair_cost.sum(axis=1) + pair_cost.sum(axis=0)
+    # Equal costs (identical hierarchies) may differ in the last bits by the order of
+    # their sums: such ties go to the first coarsening (the plain one when it is tied).
+    return int(np.flatnonzero(cost <= cost.min() * (1 + 1e-12))[0])
 
 
 class Postprocess:
