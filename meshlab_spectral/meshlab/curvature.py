@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core.chunks import compact_ids
 from ..errors import MeshError
 from .curvature_methods import (CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD,
                                 resolve_curvature_method)
@@ -43,13 +44,11 @@ def _curvature_copy(vertices, faces):
     (1.4 s at 2.4M faces), and no copy when every vertex is used (the working copy).
     """
     f = np.asarray(faces)
-    referenced = np.bincount(f.ravel(), minlength=vertices.shape[0]).astype(bool)
-    if referenced.all():
-        return np.arange(vertices.shape[0]), vertices, f.astype(np.int32, copy=False)
-    used = np.flatnonzero(referenced)
-    new_id = np.full(vertices.shape[0], -1, np.int32)
-    new_id[used] = np.arange(used.size, dtype=np.int32)
-    return used, vertices[used], new_id[f]
+    used = np.flatnonzero(np.bincount(f.ravel(), minlength=vertices.shape[0]))
+    if used.size == vertices.shape[0]:
+        return used, vertices, f.astype(np.int32, copy=False)
+    return used, vertices[used], compact_ids(f.ravel(), vertices.shape[0]).reshape(
+        f.shape).astype(np.int32)
 
 
 def _unit_scale(vertices):
