@@ -50,6 +50,10 @@ def test_working_copy_index_arrays_are_int32_and_give_the_same_adjacency():
     prep = prepare_mesh(v, f.astype(np.int64))
     assert prep.faces.dtype == np.int32
     assert prep.adjacency.pairs.dtype == np.int32 and prep.adjacency.edges.dtype == np.int32
+    # The input's int32 faces are checked in place, not copied to int64 (24 bytes a face).
+    from meshlab_spectral.core.mesh_checks import check_arrays
+    f32 = f.astype(np.int32)
+    assert np.shares_memory(check_arrays(v, f32)[1], f32)
     wide = face_adjacency(prep.faces.astype(np.int64))
     assert np.array_equal(wide.pairs, prep.adjacency.pairs)
     assert np.array_equal(wide.edges, prep.adjacency.edges)
