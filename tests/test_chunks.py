@@ -80,3 +80,53 @@ def test_compact_ids_is_uniques_inverse():
     got = chunks.compact_ids(ids, 90)
     assert np.array_equal(got, np.unique(ids, return_inverse=True)[1])
     assert got.dtype == np.int64
+
+
+def _lexsort_groups(rows):
+    """The oracle: a lexsort over every column, the row index breaking ties."""
+    n, k = rows.shape
+    order = np.lexsort((np.arange(n),) + tuple(rows[:, j] for j in range(k - 1, -1, -1)))
+    ordered = rows[order]
+    new = np.ones(n, bool)
+    new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    return order, new
+
+
+def _groups(order, new):
+    """Each group of equal rows as a tuple of row ids, in the order found."""
+    starts = np.flatnonzero(new)
+    return sorted(tuple(g) for g in np.split(order, starts[1:]))
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.int64, np.float64])
+def test_equal_rows_groups_as_a_lexsort_does(dtype):
+    rng = np.random.default_rng(3)
+    rows = rng.integers(0, 4, (500, 3)).astype(dtype)  # many repeats
+    if dtype == np.float64:
+        rows[rows == 0] = -0.0  # -0.0 and 0.0 are equal rows
+        rows[::7, 1] = 0.0
+    order, new = chunks.equal_rows(rows)
+    want_order, want_new = _lexsort_groups(rows)
+    assert sorted(order.tolist()) == list(range(500))
+    assert _groups(order, new) == _groups(want_order, want_new)
+    # Within a group the ids increase, so the first is the smallest.
+    for g in _groups(order, new):
+        assert list(g) == sorted(g)
+
+
+def test_equal_rows_is_exact_when_every_hash_collides(monkeypatch):
+    # All multipliers 0: every row hashes to 0, so different rows share a hash and
+    # the grouping must come from the exact comparison (the lexsort fallback).
+    monkeypatch.setattr(chunks, "_HASH_MULTIPLIERS", (0, 0, 0, 0))
+    rows = np.array([[2, 1], [1, 5], [2, 1], [0, 0], [1, 5], [2, 1]])
+    order, new = chunks.equal_rows(rows)
+    assert _groups(order, new) == [(0, 2, 5), (1, 4), (3,)]
+
+
+def test_equal_rows_takes_minus_zero_for_zero():
+    # -0.0 == 0.0 but their bits differ: both must hash alike, or the group is split
+    # or out of order (the welding's "first vertex at the same position").
+    rows = np.array([[-0.0, 1.0], [0.0, 1.0], [-0.0, 1.0], [3.0, 0.0], [3.0, -0.0]])
+    order, new = chunks.equal_rows(rows)
+    groups = [tuple(g) for g in np.split(order, np.flatnonzero(new)[1:])]
+    assert sorted(groups) == [(0, 1, 2), (3, 4)]

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids"]
+__all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids", "equal_rows"]
 
 #: Faces per block: 2^18 rows keep a (rows, 3, 3) float64 gather at 19 MB.
 ROWS_PER_BLOCK = 1 << 18
@@ -42,6 +42,56 @@ def compact_ids(ids: np.ndarray, n: int) -> np.ndarray:
     present = np.bincount(ids, minlength=n) > 0
     rank = np.cumsum(present) - 1
     return rank[ids]
+
+
+#: Odd 64-bit multipliers of the row hash in :func:`equal_rows` (one per column).
+_HASH_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9,
+                     0xD6E8FEB86659FD93)
+
+
+def equal_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows grouped by equality, each group in increasing row order.
+
+    What ``np.lexsort`` over every column with the row index as the last tie-break
+    gives for grouping, from one stable sort of a 64-bit hash per row. Faster where
+    the rows come in no particular order (1.2M random points: 0.2 s against 1.1 s),
+    slower where they come nearly sorted, which a lexsort's passes exploit (the
+    sorted corner ids of a mesh's faces in file order: 0.9 s against 0.35 s). Rows with the same hash
+    are compared: if two different rows ever share one, the lexsort is used, so
+    the grouping is exact whatever the hash does. Equal means ``==`` per element
+    (a float 0.0 equals -0.0; NaN is not expected).
+
+    Parameters
+    ----------
+    rows : (n, k) int or float64 array, k <= 4.
+
+    Returns
+    -------
+    order : (n,) int64 array, a permutation: equal rows are adjacent, in
+        increasing index order.
+    new : (n,) bool array, True where ``rows[order]`` starts a group of equal rows.
+    """
+    rows = np.asarray(rows)
+    n, k = rows.shape
+    if np.issubdtype(rows.dtype, np.floating):
+        bits = (rows.astype(np.float64) + 0.0).view(np.uint64)  # + 0.0: -0.0 -> 0.0
+    else:
+        bits = rows.astype(np.int64).view(np.uint64)
+    with np.errstate(over="ignore"):
+        h = bits[:, 0] * np.uint64(_HASH_MULTIPLIERS[0])
+        for j in range(1, k):
+            h += bits[:, j] * np.uint64(_HASH_MULTIPLIERS[j])
+    del bits
+    order = np.argsort(h, kind="stable")
+    h = h[order]
+    ordered = rows[order]
+    new = np.ones(n, bool)
+    new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    if np.any(new[1:] & (h[1:] == h[:-1])):  # two different rows, one hash
+        order = np.lexsort((np.arange(n),) + tuple(rows[:, j] for j in range(k - 1, -1, -1)))
+        ordered = rows[order]
+        new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    return order, new
 
 
 def by_rows(formula: Callable[[slice], np.ndarray], n_rows: int,

@@ -38,7 +38,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
-from .chunks import by_rows, index_dtype
+from .chunks import by_rows, equal_rows, index_dtype
 from .dual_graph import face_adjacency, similarity_matrix
 from .mesh_checks import check_arrays, unit_scale
 from .shape_index import face_areas
@@ -271,6 +271,8 @@ def _degenerate_and_duplicate(wf, areas, total):
     repeated = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
     degenerate = repeated | (areas <= 1e-14 * total)
     key = np.sort(wf, axis=1)
+    # A lexsort, not chunks.equal_rows: faces in file order come nearly sorted by
+    # their corner ids, which its passes exploit (2.4M faces: 0.35 s against 0.9 s).
     order = np.lexsort((np.arange(n_in), key[:, 2], key[:, 1], key[:, 0]))
     ks = key[order]
     dup_sorted = np.zeros(n_in, bool)
@@ -289,11 +291,9 @@ def _used(indices, n):
 def _weld_exact(v, used):
     """Representative vertex of each input vertex: the first one at the same position."""
     rep = np.full(v.shape[0], -1, np.int64)
-    pts = v[used]
-    order = np.lexsort((used, pts[:, 2], pts[:, 1], pts[:, 0]))
-    sp_ = pts[order]
-    new = np.ones(order.size, bool)
-    new[1:] = np.any(sp_[1:] != sp_[:-1], axis=1)
+    # Hashed rows, not a lexsort of the coordinates: 0.8 -> 0.65 s for the 1.2M vertices
+    # of the 2.4M-face benchmark mesh, 1.1 -> 0.2 s in random order (a scan's points).
+    order, new = equal_rows(v[used])  # (used is sorted: ids increase within a group)
     group_first = used[order][new]  # the smallest id of each position (ids sorted within ties)
     rep[used[order]] = group_first[np.cumsum(new) - 1]
     return rep
