@@ -140,3 +140,37 @@ def test_an_open_surface_keeps_the_orientation_most_of_its_area_had(root_flipped
     assert prep.n_faces == len(cap)
     np.testing.assert_array_equal(prep.flipped, ~flip[prep.input_face])
     assert not _outward(prep.vertices, prep.faces).any()   # the majority faced inward
+
+
+def test_a_one_shot_working_copy_of_a_clean_mesh_is_the_input_read_only():
+    # segment() and segment_meshset() prepare and segment at once: a clean mesh keeps
+    # the input's arrays (no second copy for the whole run), behind read-only views, and
+    # the caller's arrays stay writable. A copy kept for later calls has its own arrays,
+    # so editing the input in place cannot change it.
+    v, f = synthetic.uv_sphere(1.0, 12, 16)
+    f = f.astype(np.int32)
+    once = prepare_mesh(v, f, checksum=False)
+    assert not once.has_defects
+    assert np.shares_memory(once.vertices, v) and np.shares_memory(once.faces, f)
+    assert not once.vertices.flags.writeable and not once.faces.flags.writeable
+    assert v.flags.writeable and f.flags.writeable
+    kept = prepare_mesh(v, f)
+    assert not np.shares_memory(kept.vertices, v) and not np.shares_memory(kept.faces, f)
+    for a, b in ((once.vertices, kept.vertices), (once.faces, kept.faces),
+                 (once.partner, kept.partner), (once.vertex_map, kept.vertex_map)):
+        assert np.array_equal(a, b)
+
+
+def test_a_one_shot_working_copy_of_a_mesh_with_defects_is_its_own():
+    # Welded seam and a dropped duplicate face: the working arrays differ from the input,
+    # so they are new arrays, the same as the kept copy's.
+    v, f = synthetic.uv_sphere(1.0, 12, 16)
+    v2 = np.vstack([v, v[:1]])
+    f2 = np.vstack([f, f[:1]])
+    f2[0, 0] = len(v)  # face 0 uses the duplicate of vertex 0
+    once = prepare_mesh(v2, f2, checksum=False)
+    kept = prepare_mesh(v2, f2)
+    assert once.defects["welded"] == 1 and once.defects["duplicate"] == 1
+    assert not np.shares_memory(once.vertices, v2) and not np.shares_memory(once.faces, f2)
+    assert np.array_equal(once.vertices, kept.vertices) and np.array_equal(once.faces, kept.faces)
+    assert np.array_equal(once.partner, kept.partner)

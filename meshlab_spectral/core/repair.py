@@ -14,7 +14,7 @@ label in the input's own order:
    welding) and **duplicate faces** (the same three vertices twice) leave the
    working mesh; each takes the label of the working face it shares most
    vertices with (or the nearest one).
-3. **Orientation**: faces are flipped so that each connected component is
+3. **Orientation** (:mod:`.orientation`): faces are flipped so that each connected component is
    consistently oriented (a breadth-first walk over manifold edges); a
    closed component is then turned outward (positive signed volume), an open
    one keeps the orientation of most of its input area.
@@ -38,9 +38,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
-from .chunks import by_rows, equal_rows, index_dtype
-from .dual_graph import face_adjacency, similarity_matrix
+from .chunks import equal_rows, index_dtype
+from .dual_graph import face_adjacency
 from .mesh_checks import check_arrays, unit_scale
+from .orientation import orient_faces
 from .shape_index import face_areas
 from .reprs import ShortRepr
 
@@ -61,11 +62,12 @@ class PreparedMesh(ShortRepr):
     ----------
     vertices : (n_working_vertices, 3) float64 array, input units.
     faces : (n_working_faces, 3) int array (int32 below 2**31 vertices), consistently oriented.
-    input_face : (n_working_faces,) int64 array, the input face of each working face.
-    vertex_map : (n_input_vertices,) int64 array, working vertex of each input
+    input_face : (n_working_faces,) int array (int32 below 2**31 faces), the input face
+        of each working face.
+    vertex_map : (n_input_vertices,) int array, working vertex of each input
         vertex (-1 for unreferenced ones).
     n_input_faces : int
-    partner : (n_input_faces,) int64 array, for every input face the working
+    partner : (n_input_faces,) int array (int32 below 2**31 faces), for every input face the working
         face whose label it takes (itself for faces kept).
     flipped : (n_working_faces,) bool array, faces whose orientation was reversed.
     n_nonmanifold_edges : int
@@ -197,7 +199,8 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
         notes.append(f"{n_welded} vertices welded to coincident ones ({n_exact} exact duplicates"
                      + (f", {extra} boundary vertices within {weld_tolerance:g} of the diagonal"
                         if extra else "") + "): unwelded seams and duplicate vertices joined")
-    wf = rep[f]
+    # (No vertex welded: every used vertex is its own representative, rep[f] == f.)
+    wf = f if n_welded == 0 else rep[f]
 
     # 2. Degenerate and duplicate faces leave the working mesh.
     scale = unit_scale(v)
@@ -208,16 +211,11 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     degenerate, duplicate = _degenerate_and_duplicate(wf, areas, total)
     keep = ~(degenerate | duplicate)
     notes += _dropped_notes(degenerate, duplicate)
-    kept = np.flatnonzero(keep)
-    wf = wf[kept]
+    kept: np.ndarray = np.flatnonzero(keep).astype(index_dtype(n_in))
+    if kept.size < n_in:
+        wf = wf[kept]
 
-    # Compact the working vertices.
-    wv_ids = _used(wf, v.shape[0])
-    new_id = np.full(v.shape[0], -1, index_dtype(v.shape[0]))
-    new_id[wv_ids] = np.arange(wv_ids.size)
-    wf = new_id[wf]
-    wv = v[wv_ids]
-    vertex_map = np.where(rep >= 0, new_id[np.maximum(rep, 0)], -1)
+    wv, wf, new_id, vertex_map = _compact_vertices(v, f, wf, rep, share=not checksum)
 
     # 3. Consistent orientation, outward on closed components. The welding step's
     # adjacency is still right when no face left: only the vertex ids changed, and
@@ -229,14 +227,14 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     else:
         adj = face_adjacency(wf)
     working_areas = areas[kept]
-    wf, flipped, orient_notes = _orient(wv * scale, wf, adj, working_areas)
+    wf, flipped, orient_notes = orient_faces(wv * scale, wf, adj, working_areas)
     notes += orient_notes
     n_nm = int(adj.nonmanifold_edges.shape[0])
     if n_nm:
         notes.append(f"{n_nm} non-manifold edges (3 or more faces): the faces around each are "
                      "linked pairwise")
 
-    partner = np.empty(n_in, np.int64)
+    partner = np.empty(n_in, index_dtype(n_in))
     partner[kept] = np.arange(kept.size)
     lost = np.flatnonzero(~keep)
     if lost.size:
@@ -251,6 +249,40 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
                         scale=scale, defects=defects,
                         notes=notes, source=(vertices, faces,
                                              _contents_checksum(vertices, faces) if checksum else None))
+
+
+def _compact_vertices(v, f, wf, rep, share):
+    """The working vertices (those ``wf`` uses, in their order) and faces numbered in them.
+
+    With ``share`` (a caller that segments at once), a mesh with nothing to weld, drop
+    or renumber (the usual case) keeps the input's arrays, as read-only views: no copy
+    of the vertices and faces (48 bytes per face) alive beside the input's for the
+    whole run. Without it (a working copy kept for later calls) the copy is the
+    working mesh's own, so editing the input in place cannot change it.
+
+    Returns
+    -------
+    wv : (n_working, 3) float array; wf : (n_working_faces, 3) int array;
+    new_id : (n_vertices,) int array, working id of each vertex (-1: unused);
+    vertex_map : (n_vertices,) int array, working id of each input vertex's representative.
+    """
+    wv_ids = _used(wf, v.shape[0])
+    new_id = np.full(v.shape[0], -1, index_dtype(v.shape[0]))
+    new_id[wv_ids] = np.arange(wv_ids.size)
+    if share and wv_ids.size == v.shape[0]:
+        wv = _read_only(v)
+        wf = _read_only(wf) if wf is f else wf.astype(new_id.dtype, copy=False)
+    else:
+        wv = v[wv_ids]
+        wf = new_id[wf]
+    return wv, wf, new_id, np.where(rep >= 0, new_id[np.maximum(rep, 0)], -1)
+
+
+def _read_only(a):
+    """A view of ``a`` that cannot be written through (``a`` itself is left as it was)."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def _dropped_notes(degenerate, duplicate):
@@ -331,16 +363,6 @@ def _weld_boundary(v, f, rep, tolerance):
     return np.where(rep >= 0, lookup[np.maximum(rep, 0)], -1), None
 
 
-def _edge_direction(faces, pairs, edges):
-    """For each pair, whether face 0 (resp. 1) walks the shared edge from edges[:, 0] to [:, 1]."""
-    def forward(fi):
-        ff = faces[fi]
-        a, b = edges[:, 0], edges[:, 1]
-        return (((ff[:, 0] == a) & (ff[:, 1] == b)) | ((ff[:, 1] == a) & (ff[:, 2] == b))
-                | ((ff[:, 2] == a) & (ff[:, 0] == b)))
-    return forward(pairs[:, 0]), forward(pairs[:, 1])
-
-
 def _areas_after_flips(areas, v, f, flipped):
     """Face areas of the oriented faces: ``areas`` (of the faces before orienting), recomputed
     where a face was reversed (the same area, up to the rounding of the other corner order),
@@ -349,74 +371,6 @@ def _areas_after_flips(areas, v, f, flipped):
         areas = areas.copy()
         areas[flipped] = face_areas(v, f[flipped])
     return areas
-
-
-def _orient(v, f, adj, areas0):
-    """Flip faces to a consistent orientation per component (module doc, step 3);
-    ``areas0`` are the areas of ``f``."""
-    n = f.shape[0]
-    p = adj.pairs
-    d0, d1 = _edge_direction(f, p, adj.edges)
-    # Consistent neighbours walk the shared edge in opposite directions.
-    same = d0 == d1
-    n_comp, comp = connected_components(similarity_matrix(adj, np.ones(p.shape[0]), n),
-                                        directed=False)
-    notes = []
-    flip = np.zeros(n, bool)
-    if same.any():
-        rows = np.concatenate([p[:, 0], p[:, 1]])
-        cols = np.concatenate([p[:, 1], p[:, 0]])
-        flip = _parity_flips(n, rows, cols, np.concatenate([same, same]), comp, n_comp)
-        bad = (flip[p[:, 0]] ^ flip[p[:, 1]]) != same
-        if bad.any():
-            notes.append(f"{int(bad.sum())} edges cannot be oriented consistently (a "
-                         "Moebius-like component): orientation stays partly inconsistent there")
-    if flip.any():  # (np.where would copy every face for nothing on a consistent mesh)
-        f = np.where(flip[:, None], f[:, ::-1], f)
-    # Whole components: closed ones outward, open ones as most of their input area was.
-    is_open = np.bincount(comp[adj.boundary_faces], minlength=n_comp) > 0
-
-    def signed_volume(rows):
-        tri = v[f[rows]]
-        return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
-
-    signed = by_rows(signed_volume, n)
-    volume = np.bincount(comp, weights=signed, minlength=n_comp)
-    flipped_area = np.bincount(comp, weights=areas0 * flip, minlength=n_comp)
-    comp_area = np.bincount(comp, weights=areas0, minlength=n_comp)
-    reverse = np.where(is_open, flipped_area > 0.5 * comp_area, volume < 0)
-    f = np.where(reverse[comp][:, None], f[:, ::-1], f) if reverse.any() else f
-    flipped = flip ^ reverse[comp]
-    if flipped.any():
-        inward = int((~is_open & (volume < 0)).sum())
-        notes.append(f"{int(flipped.sum())} faces flipped to a consistent orientation"
-                     + (f" ({inward} closed component(s) were inside out)" if inward else ""))
-    return f, flipped, notes
-
-
-def _parity_flips(n, rows, cols, same, comp, n_comp):
-    """flip[j] = flip[parent] XOR same(parent, j) along a BFS tree of each component,
-    by pointer jumping (O(n log depth), vectorised)."""
-    from scipy.sparse.csgraph import breadth_first_order
-
-    g = sp.csr_matrix((same.astype(np.int8) + 1, (rows, cols)), shape=(n, n))  # +1: keep zeros
-    parent = np.arange(n)
-    roots = np.unique(comp, return_index=True)[1]
-    for r in roots:
-        _, pred = breadth_first_order(g, int(r), directed=False, return_predecessors=True)
-        hit = pred >= 0
-        parent[hit] = pred[hit]
-    par = np.asarray(g[parent, np.arange(n)]).ravel().astype(np.int8) - 1
-    par[parent == np.arange(n)] = 0
-    par = par.astype(bool)
-    anc = parent.copy()
-    while True:
-        up = anc[anc]
-        if np.array_equal(up, anc):
-            break
-        par = par ^ par[anc]
-        anc = up
-    return par
 
 
 def _partners(v, input_faces, lost, wf, lost_working_vertices, wv):
