@@ -70,23 +70,25 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     -------
     FaceAdjacency
     """
-    f = np.asarray(faces, dtype=np.int64)
+    f = np.asarray(faces)
+    if f.dtype.kind != "i":
+        f = f.astype(np.int64)
     n_faces = f.shape[0]
     a = f.reshape(-1)
-    b = f[:, [1, 2, 0]].reshape(-1)
+    b = f[:, [1, 2, 0]].reshape(-1)  # in the faces' own type (no int64 copy of them)
     # One int64 key per edge, lo * span + hi (vertex ids are far below 2**31), made
     # in place (each half-edge array is 24 bytes per face), and an unstable sort:
     # 2-3x faster than a lexsort on (lo, hi, owner); the order of the faces within an
     # edge's group is restored below where it matters (pairs: lower face first).
     # span: the largest vertex id + 1 (every face's largest id is some edge's hi).
     span = np.int64(f.max(initial=0)) + 1
-    key = np.minimum(a, b)
+    key = np.minimum(a, b).astype(np.int64)
     key *= span
     key += np.maximum(a, b)
     del b
     order = np.argsort(key)
     key = key[order]
-    owner = order // 3  # half-edge i belongs to face i // 3
+    owner = np.floor_divide(order, 3, out=order)  # half-edge i belongs to face i // 3
     del order
     new = np.ones(key.size, dtype=bool)
     new[1:] = key[1:] != key[:-1]
