@@ -335,9 +335,11 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     sig = face_signals(v, f, adj, areas, unit, k1, k2, params)
     watch.lap("shape_index")
     graph = similarity_graph(v, f, adj, areas, sig, params)
+    del v  # not read after the graph (24 bytes per vertex less while coarsening)
     watch.lap("graph")
     hier, base, base_area, groups, coarse = cut_hierarchy(
         graph, areas, sig.total_area, n_segments, face_groups, params, seed, progress, watch)
+    del graph  # its full-size lengths are not read again (the clean-up runs on ``base``)
     post = Postprocess(base, base_area, int(params["refine_rounds"]), 0.0,
                        enabled=bool(params["refine_rounds"]) or coarse is not None,
                        project=groups, partner=prep.partner)

@@ -221,6 +221,10 @@ def similarity_graph(v, f, adj, areas, signals, params):
     # length and crease strength (the mean similarity factor along the cut).
     plain = dg.similarity_matrix(links, np.maximum(links.lengths / length_unit, 1e-300),
                                  n_faces)
+    if np.array_equal(plain.indptr, a.indptr) and np.array_equal(plain.indices, a.indices):
+        # The same links, so the same pattern: one copy of the index arrays for both
+        # matrices (16 of their 40 bytes per face; nothing writes into either's).
+        plain = sp.csr_matrix((plain.data, a.indices, a.indptr), shape=a.shape, copy=False)
     volume = 3 * areas / cell if by_area else None  # None: the weighted degree
     return SimilarityGraph(adjacency=a, lengths=plain, volume=volume, cell=cell, by_area=by_area)
 
