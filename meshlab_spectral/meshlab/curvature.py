@@ -105,7 +105,9 @@ def principal_curvatures(vertices: ArrayLike, faces: ArrayLike,
         f = _without_small_components(f, SDQF_MIN_COMPONENT_FACES, name)
     used, cv, cf = _curvature_copy(v, f)
     scale = _unit_scale(cv)
-    args = (cv * scale, cf, method, repair, name)
+    # The scaled vertices are made inside the filter's call and dropped once pymeshlab
+    # has its own copy (24 bytes per vertex less while the filter runs).
+    args = (cv, scale, cf, method, repair, name)
     if isolate is None:
         isolate = method in ISOLATED_METHODS
     run = (lambda a: _isolated(a, method, name)) if isolate else (lambda a: _filter_values(*a))
@@ -117,11 +119,11 @@ def principal_curvatures(vertices: ArrayLike, faces: ArrayLike,
         # Non-manifold vertices (faces meeting at a point only) are refused too:
         # compute on a copy split there.
         repair = True
-        args = args[:3] + (True, name)
+        args = args[:4] + (True, name)
         ka, kb, mv = run(args)
-    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, args[0])):
+    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, cv * scale)):
         # Vertices were renumbered (repair, or a filter's clean-up): map by position.
-        ka, kb = _map_by_position(args[0], mv, ka, kb, name)
+        ka, kb = _map_by_position(cv * scale, mv, ka, kb, name)
     k1 = np.zeros(v.shape[0])
     k2 = np.zeros(v.shape[0])
     k1[used] = np.maximum(ka, kb) * scale
@@ -163,13 +165,14 @@ def _isolated(args, method, name):
                     f"method {DEFAULT_CURVATURE_METHOD!r} does not have this problem")
 
 
-def _filter_values(cv, cf, method, repair, name):
-    """Run the pymeshlab filter on a compact copy: (ka, kb, vertex matrix it ended with)."""
+def _filter_values(cv, scale, cf, method, repair, name):
+    """Run the pymeshlab filter on a compact copy, its vertices times ``scale``: (ka, kb,
+    vertex matrix it ended with)."""
     from .io import _exceptions, _pymeshlab
 
     pm = _pymeshlab()
     ms = pm.MeshSet()
-    ms.add_mesh(pm.Mesh(vertex_matrix=cv, face_matrix=cf))
+    ms.add_mesh(pm.Mesh(vertex_matrix=cv * scale, face_matrix=cf))
     if repair:
         ms.meshing_repair_non_manifold_edges(method="Split Vertices")
         if ms.get_topological_measures()["non_two_manifold_edges"]:
