@@ -82,16 +82,6 @@ def _row_argmax_of_entries(row, col, val, n):
     return best
 
 
-def _entry_rows(indptr, e0, e1):
-    """The row of each entry ``e0 .. e1 - 1`` of a csr matrix with this ``indptr``: a
-    block of ``np.repeat(np.arange(n), np.diff(indptr))`` (whose full size, 4 bytes per
-    entry, is 120 MB on a 10M-face mesh), made for one block of entries only."""
-    r0 = int(np.searchsorted(indptr, e0, side="right")) - 1
-    r1 = int(np.searchsorted(indptr, e1, side="left"))
-    ends = np.clip(indptr[r0:r1 + 1], e0, e1)
-    return np.repeat(np.arange(r0, r1, dtype=indptr.dtype), np.diff(ends))
-
-
 def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, salt=0):
     """One round of heavy-edge matching (pairs, plus leftovers joining a neighbour).
 
@@ -119,13 +109,14 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
     csr = sp.csr_matrix(adjacency)
     n = csr.shape[0]
     indptr, col = csr.indptr, csr.indices
+    row = np.repeat(np.arange(n, dtype=col.dtype), np.diff(indptr))
     area = None if max_area is None else np.asarray(area)
 
     def priority(entries):
         # Per entry, in blocks (one entry per link, two per edge: on a 10M-face mesh
         # each full-size array is 240 MB); each entry's value is that of the plain
         # expression in the comments, computed by the same operations.
-        r, c, data = _entry_rows(indptr, entries.start, entries.stop), col[entries], csr.data[entries]
+        r, c, data = row[entries], col[entries], csr.data[entries]
         norm = volume[r]
         norm *= volume[c]
         np.sqrt(norm, out=norm)
@@ -152,14 +143,14 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
         norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
         return norm
 
-    norm = by_rows(priority, int(indptr[-1]))
+    norm = by_rows(priority, row.size)
 
     def best_neighbour(may_link):
         """Per node, the column of its highest-priority entry among those ``may_link``
         (row, col) allows (the first of equal ones; -1 if none), a block of rows at a time."""
         def block(rows):
             e0, e1 = int(indptr[rows.start]), int(indptr[rows.stop])
-            r, c = _entry_rows(indptr, e0, e1), col[e0:e1]
+            r, c = row[e0:e1], col[e0:e1]
             keep = may_link(r, c)
             return _row_argmax_of_entries(r[keep] - rows.start, c[keep], norm[e0:e1][keep],
                                           rows.stop - rows.start)
