@@ -14,7 +14,6 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .chunks import by_rows
-from .dual_graph import similarity_matrix
 
 __all__ = ["orient_faces"]
 
@@ -50,8 +49,14 @@ def orient_faces(v, f, adj, areas0):
     d0, d1 = _edge_direction(f, p, adj.edges)
     # Consistent neighbours walk the shared edge in opposite directions.
     same = d0 == d1
-    n_comp, comp = connected_components(similarity_matrix(adj, np.ones(p.shape[0]), n),
-                                        directed=False)
+    # One entry per link is enough: undirected components also follow each link backwards
+    # (scipy reads the transpose itself), so the symmetric matrix (twice the entries) is not
+    # built for this (1.1 s of the working copy at 10M faces).
+    index = np.int32 if max(p.size, n) < np.iinfo(np.int32).max else np.int64
+    one_way = sp.csr_matrix((np.ones(p.shape[0], np.int8), (p[:, 0].astype(index, copy=False),
+                                                            p[:, 1].astype(index, copy=False))),
+                            shape=(n, n))
+    n_comp, comp = connected_components(one_way, directed=False)
     notes = []
     flip = np.zeros(n, bool)
     if same.any():
