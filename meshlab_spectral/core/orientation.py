@@ -52,10 +52,7 @@ def orient_faces(v, f, adj, areas0):
     # One entry per link is enough: undirected components also follow each link backwards
     # (scipy reads the transpose itself), so the symmetric matrix (twice the entries) is not
     # built for this (1.1 s of the working copy at 10M faces).
-    index = np.int32 if max(p.size, n) < np.iinfo(np.int32).max else np.int64
-    one_way = sp.csr_matrix((np.ones(p.shape[0], np.int8), (p[:, 0].astype(index, copy=False),
-                                                            p[:, 1].astype(index, copy=False))),
-                            shape=(n, n))
+    one_way = sp.csr_matrix((np.ones(p.shape[0], np.int8), (p[:, 0], p[:, 1])), shape=(n, n))
     n_comp, comp = connected_components(one_way, directed=False)
     notes = []
     flip = np.zeros(n, bool)

@@ -219,8 +219,11 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
 
     # 3. Consistent orientation, outward on closed components. The welding step's
     # adjacency is still right when no face left: only the vertex ids changed, and
-    # new_id keeps their order (so every sorted array stays sorted).
-    if welded_adj is not None and kept.size == n_in:
+    # new_id keeps their order (so every sorted array stays sorted); with every vertex
+    # kept new_id is the identity and the adjacency is the working mesh's as it is.
+    if welded_adj is not None and kept.size == n_in and wv.shape[0] == v.shape[0]:
+        adj = welded_adj
+    elif welded_adj is not None and kept.size == n_in:
         adj = dataclasses.replace(welded_adj, edges=new_id[welded_adj.edges],
                                   nonmanifold_edges=new_id[welded_adj.nonmanifold_edges],
                                   boundary_edges=new_id[welded_adj.boundary_edges])

@@ -121,9 +121,10 @@ def principal_curvatures(vertices: ArrayLike, faces: ArrayLike,
         repair = True
         args = args[:4] + (True, name)
         ka, kb, mv = run(args)
-    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, cv * scale)):
+    scaled = cv * scale  # again, now that the filter is done (not kept alive through it)
+    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, scaled)):
         # Vertices were renumbered (repair, or a filter's clean-up): map by position.
-        ka, kb = _map_by_position(cv * scale, mv, ka, kb, name)
+        ka, kb = _map_by_position(scaled, mv, ka, kb, name)
     k1 = np.zeros(v.shape[0])
     k2 = np.zeros(v.shape[0])
     k1[used] = np.maximum(ka, kb) * scale
