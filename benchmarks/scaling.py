@@ -20,7 +20,6 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 
 import numpy as np
 
@@ -80,12 +79,12 @@ sys.path.insert(0, sys.argv[4])
 from meshlab_spectral.isolation.heap import keep_freed_memory
 keep_freed_memory()  # as the console command and batch workers do in their own processes
 from meshlab_spectral.meshlab.filter import apply, load_meshset, save_meshset
-path, k, preset = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+path, k, preset, threads = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[5])
 t = time.perf_counter(); c = time.process_time()
 ms = load_meshset(path)
 load = (time.perf_counter() - t, time.process_time() - c)
 t = time.perf_counter(); c = time.process_time()
-res = apply(ms, n_segments=k, preset=preset)
+res = apply(ms, n_segments=k, preset=preset, threads=threads)
 total_apply = (time.perf_counter() - t, time.process_time() - c)
 stages = dict(res.segmentation.timings)
 cpu_stages = dict(res.segmentation.cpu_timings)
@@ -105,8 +104,8 @@ print(json.dumps({"load": load[0], "stages": stages, "cpu_stages": cpu_stages,
 """
 
 
-def run_one(path, k, preset):
-    out = subprocess.run([sys.executable, "-c", CHILD, path, str(k), preset, ROOT],
+def run_one(path, k, preset, threads=1):
+    out = subprocess.run([sys.executable, "-c", CHILD, path, str(k), preset, ROOT, str(threads)],
                          capture_output=True, text=True, timeout=3600)
     if out.returncode != 0:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else f"exit {out.returncode}"}
@@ -122,12 +121,16 @@ def main():
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--segments", type=int, default=10)
     p.add_argument("--preset", default="default")
+    p.add_argument("--threads", default="1",
+                   help="comma-separated thread counts (the call's threads=); several are run "
+                        "interleaved, mesh by mesh and run by run, so their times compare side by side")
     p.add_argument("--out", default=os.path.join(HERE, "results", "scaling"))
     a = p.parse_args()
     if not os.path.isfile(a.psb):
         sys.exit(f"--psb {a.psb}: no such file; pass the Princeton Segmentation Benchmark archive "
                  "(../shared/psb/psb-dev.tar.xz from the project root)")
     sizes = [int(s) for s in a.sizes.split(",")]
+    thread_counts = [int(t) for t in a.threads.split(",")]
     os.makedirs(a.out, exist_ok=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -137,33 +140,43 @@ def main():
         meshes = [("psb", *v) for _, v in sorted(psb.items())]
         meshes += [("torus", *v) for v in make_tori(sizes, tmp).values()]
         for kind, path, n in meshes:
-            runs = [run_one(path, a.segments, a.preset) for _ in range(a.runs)]
-            ok = [r for r in runs if "error" not in r]
-            if not ok:
-                rows.append({"mesh": kind, "n_faces": n, "error": runs[0]["error"]})
-                print(kind, n, "FAILED", runs[0]["error"], flush=True)
-                continue
-            med = lambda key: float(np.median([r[key] for r in ok]))
-            stage_names = list(ok[0]["stages"])
-            stages = {s: float(np.median([r["stages"][s] for r in ok])) for s in stage_names}
-            cpu_stages = {s: float(np.median([r["cpu_stages"][s] for r in ok])) for s in stage_names}
-            row = {"mesh": kind, "n_faces": n, "runs": len(ok), "end_to_end_s": med("end_to_end"),
-                   "cpu_s": med("cpu"), "peak_mb": med("peak_mb"), "stages_s": stages,
-                   "cpu_stages_s": cpu_stages,
-                   "n_segments": ok[0]["n_segments"]}
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+            by_threads = {t: [] for t in thread_counts}
+            for _ in range(a.runs):
+                for t in thread_counts:
+                    by_threads[t].append(run_one(path, a.segments, a.preset, t))
+            for t, runs in by_threads.items():
+                rows.append(summarise(kind, n, t, runs))
+                print(json.dumps(rows[-1]), flush=True)
     report(rows, a, sys.argv)
+
+
+def summarise(kind, n, threads, runs):
+    """One row of the table: medians over a (mesh, thread count)'s runs."""
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return {"mesh": kind, "n_faces": n, "threads": threads, "error": runs[0]["error"]}
+    def med(key):
+        return float(np.median([r[key] for r in ok]))
+
+    stage_names = list(ok[0]["stages"])
+    return {"mesh": kind, "n_faces": n, "threads": threads, "runs": len(ok),
+            "end_to_end_s": med("end_to_end"), "cpu_s": med("cpu"), "peak_mb": med("peak_mb"),
+            "stages_s": {s: float(np.median([r["stages"][s] for r in ok])) for s in stage_names},
+            "cpu_stages_s": {s: float(np.median([r["cpu_stages"][s] for r in ok]))
+                             for s in stage_names},
+            "n_segments": ok[0]["n_segments"]}
 
 
 def report(rows, a, argv):
     ok = [r for r in rows if "error" not in r]
     exps = {}
-    for kind in {r["mesh"] for r in ok}:
-        pts = [(r["n_faces"], r["end_to_end_s"]) for r in ok if r["mesh"] == kind and r["n_faces"] >= 40000]
+    for kind, threads in {(r["mesh"], r.get("threads", 1)) for r in ok}:
+        pts = [(r["n_faces"], r["end_to_end_s"]) for r in ok if r["mesh"] == kind
+               and r.get("threads", 1) == threads and r["n_faces"] >= 40000]
         if len(pts) >= 2:
             x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
-            exps[kind] = float(np.polyfit(x, y, 1)[0])
+            exps[kind if threads == 1 else f"{kind} threads={threads}"] = float(
+                np.polyfit(x, y, 1)[0])
     command = "python benchmarks/scaling.py " + " ".join(argv[1:])
     with open(os.path.join(a.out, "scaling.json"), "w") as fh:
         json.dump({"command": command, "rows": rows, "exponent_from_50k": exps}, fh, indent=1)
@@ -173,13 +186,16 @@ def report(rows, a, argv):
                          key=lambda s: order.index(s) if s in order else 99)
     lines = [f"Command: `{command}` (median of {a.runs} runs, each in a fresh process; "
              f"{a.segments} segments, preset {a.preset}); stage cells are wall / CPU seconds\n",
-             "| mesh | faces | end-to-end s | CPU s | peak MiB | " + " | ".join(stage_names) + " |",
-             "|---|---|---|---|---|" + "---|" * len(stage_names)]
+             "| mesh | faces | threads | end-to-end s | CPU s | peak MiB | "
+             + " | ".join(stage_names) + " |",
+             "|---|---|---|---|---|---|" + "---|" * len(stage_names)]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['mesh']} | {r['n_faces']} | failed: {r['error']} |")
+            lines.append(f"| {r['mesh']} | {r['n_faces']} | {r.get('threads', 1)} | "
+                         f"failed: {r['error']} |")
             continue
-        lines.append(f"| {r['mesh']} | {r['n_faces']} | {r['end_to_end_s']:.2f} | {r['cpu_s']:.2f} | "
+        lines.append(f"| {r['mesh']} | {r['n_faces']} | {r.get('threads', 1)} | "
+                     f"{r['end_to_end_s']:.2f} | {r['cpu_s']:.2f} | "
                      f"{r['peak_mb']:.0f} | " + " | ".join(
                          f"{r['stages_s'].get(s, 0):.2f} / {r['cpu_stages_s'].get(s, 0):.2f}"
                          for s in stage_names) + " |")
@@ -194,11 +210,13 @@ def report(rows, a, argv):
         import matplotlib.pyplot as plt
 
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-        for kind in sorted({r["mesh"] for r in ok}):
-            rr = sorted([r for r in ok if r["mesh"] == kind], key=lambda r: r["n_faces"])
+        for kind, threads in sorted({(r["mesh"], r.get("threads", 1)) for r in ok}):
+            rr = sorted([r for r in ok if r["mesh"] == kind and r.get("threads", 1) == threads],
+                        key=lambda r: r["n_faces"])
             n = [r["n_faces"] for r in rr]
-            axes[0].loglog(n, [r["end_to_end_s"] for r in rr], "o-", label=kind)
-            axes[1].loglog(n, [r["peak_mb"] for r in rr], "o-", label=kind)
+            label = kind if threads == 1 else f"{kind}, threads={threads}"
+            axes[0].loglog(n, [r["end_to_end_s"] for r in rr], "o-", label=label)
+            axes[1].loglog(n, [r["peak_mb"] for r in rr], "o-", label=label)
         axes[0].set_xlabel("faces"); axes[0].set_ylabel("end-to-end seconds"); axes[0].legend()
         axes[1].set_xlabel("faces"); axes[1].set_ylabel("peak resident MiB"); axes[1].legend()
         for ax in axes:

@@ -116,11 +116,12 @@ class FaceSignals(ShortRepr):
     field_at: Callable
 
 
-def face_signals(v, f, adj, areas, unit, k1, k2, params):
+def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
     """Shape index, curvedness and flatness per face (:class:`FaceSignals`).
 
     ``v``: the working vertices scaled by ``unit``; ``k1``, ``k2``: curvatures per
-    working vertex in the input's units.
+    working vertex in the input's units; ``scale``: the average radius
+    (:attr:`.geometry.MeshGeometry.scale`).
     """
 
     # Curvatures (1 / length) in the units of the scaled mesh.
@@ -147,7 +148,6 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params):
         fk1, fk2 = field.k1, field.k2
     else:
         fk1, fk2 = shp.face_principal_curvatures(f, k1, k2)
-    scale = shp.mesh_scale(v, f, areas)
     curv = shp.curvedness(fk1, fk2)
     flat = shp.flat_faces(curv, scale, params["flat_threshold"])
     si = shp.shape_index(fk1, fk2)
@@ -176,18 +176,15 @@ class SimilarityGraph(ShortRepr):
     by_area: bool
 
 
-def similarity_graph(v, f, adj, areas, signals, params):
-    """The dual graph's weights, link lengths and volumes (:class:`SimilarityGraph`)."""
+def similarity_graph(v, f, areas, geometry, signals, params):
+    """The dual graph's weights, link lengths and volumes (:class:`SimilarityGraph`) on the
+    links of ``geometry`` (:class:`.geometry.MeshGeometry`)."""
     n_faces = f.shape[0]
     si, scale, field_at, total_area = (signals.shape_index, signals.scale, signals.field_at,
                                        signals.total_area)
 
     rule = params["band_rule"]
-    if params["link_components"]:
-        links = dg.face_links(v, f, adj, areas, proximity=params["proximity"],
-                              speck_fraction=params["speck_fraction"], scale=scale)
-    else:
-        links = dg.manifold_links(v, adj)
+    links = geometry.links
     # volume="area": parts weigh their surface area everywhere (the embedding's
     # mass, the sweep's volume, the minimum part, the scores): nothing depends on
     # how many triangles cover a region.
@@ -213,7 +210,7 @@ def similarity_graph(v, f, adj, areas, signals, params):
                         edge_length=params["edge_length"], length_unit=length_unit,
                         sharp_angle=params["sharp_angle"], sharp_weight=params["sharp_weight"],
                         sharp_line=params["sharp_line"] * scale,
-                        strength=strength,
+                        strength=strength, theta=geometry.theta,
                         bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
                               if params["bend_scale"] else None))
     a = dg.similarity_matrix(links, w, n_faces)

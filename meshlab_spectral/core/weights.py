@@ -100,7 +100,7 @@ def band_strength(curvedness, pairs, scale, ramp):
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,
                  band_weight=0.1, concavity=0.0, edge_length=False,
                  normals=None, length_unit=None, sharp_angle=0.0, sharp_weight=1.0,
-                 sharp_line=0.0, bend=None, strength=None):
+                 sharp_line=0.0, bend=None, strength=None, theta=None):
     """Similarity weights of the presets: shape-index factor x concavity x length.
 
     Parameters
@@ -137,6 +137,8 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
         e.g. the fixed-scale concave :meth:`~.surface_scale.CurvatureField.bend`;
         the concavity factor then reads the smaller (more
         concave) of it and the dihedral angle; NaN entries: the dihedral angle.
+    theta : (n_pairs,) float array, optional: the links' :func:`dihedral_angles` when
+        the caller has them already (computed here when needed otherwise).
 
     Returns
     -------
@@ -148,9 +150,9 @@ def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBO
     else:
         w = paper_weights(si, links, band=band, rule=si_rule, low=band_weight, high=1.0,
                           strength=strength)
-    theta = None
     if concavity:
-        theta = dihedral_angles(vertices, faces, links, normals=normals)
+        if theta is None:
+            theta = dihedral_angles(vertices, faces, links, normals=normals)
         # The more concave of the edge's own angle and the given bend: a crease
         # on one sharp edge and the same crease spread over many small edges
         # both count (NaN: no bend for that link).
