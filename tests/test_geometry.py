@@ -92,3 +92,21 @@ def test_a_filter_error_in_its_thread_is_the_callers_error():
                          np.array([[3, 1, 0], [3, 0, 2], [3, 2, 1], [0, 1, 2]], np.int32))
     with pytest.raises(MeshError, match="fewer than 50 faces"):
         flt.segment_meshset(tet, 2, curvature_method="sdqf", threads=2)
+
+
+def test_components_are_counted_once_and_a_speck_is_still_held():
+    # A sphere and, far off, a small one (0.25 % of the area): two components, counted by
+    # the orientation step; the geometry then links every face of the speck to the big one.
+    big_v, big_f = synthetic.uv_sphere(1.0, n_rings=30, n_around=40)
+    small_v, small_f = synthetic.uv_sphere(0.05, n_rings=8, n_around=10)
+    v = np.vstack([big_v, small_v + [5.0, 0.0, 0.0]])
+    f = np.vstack([big_f, small_f + big_v.shape[0]])
+    params = resolve_options("default", {})
+    assert prepare_mesh(big_v, big_f, "one sphere").n_components == 1
+    prep = prepare_mesh(v, f, "sphere and speck")
+    assert prep.n_components == 2
+    links = geo.prepared_geometry(prep, params).links
+    speck_faces = np.arange(big_f.shape[0], f.shape[0])
+    held = links.pairs[links.kind == 3]  # SPECK
+    assert np.array_equal(np.unique(held[:, 1]), speck_faces)
+    assert np.all(held[:, 0] < big_f.shape[0])

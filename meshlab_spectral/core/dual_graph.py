@@ -133,7 +133,7 @@ def face_normals(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     return by_rows(normal, f.shape[0])
 
 
-def dihedral_angles(vertices, faces, adjacency, normals=None):
+def dihedral_angles(vertices, faces, adjacency, normals=None, centers=None):
     """Signed exterior dihedral angle per adjacent pair, in radians.
 
     Positive on a convex edge, negative on a concave one (outward normals),
@@ -145,6 +145,8 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     faces : (n_faces, 3) int array
     adjacency : FaceAdjacency, FaceLinks or an (n_pairs, 2) int array of face pairs.
     normals : (n_faces, 3) float array, optional
+    centers : (n_faces, 3) float array, optional: :func:`~.shape_index.face_centers`,
+        when the caller has them already.
 
     Returns
     -------
@@ -157,7 +159,8 @@ def dihedral_angles(vertices, faces, adjacency, normals=None):
     pairs = adjacency.pairs if hasattr(adjacency, "pairs") else np.asarray(adjacency)
     # Convex when the other face's centroid lies behind this face's plane (centroids
     # once per face, not once per pair: the same values, a third of the work).
-    centers = face_centers(v, f)
+    if centers is None:
+        centers = face_centers(v, f)
 
     def signed_angle(rows):
         p, q = pairs[rows, 0], pairs[rows, 1]
@@ -206,7 +209,7 @@ def manifold_links(vertices, adjacency):
 
 
 def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fraction=0.01,
-               scale=None):
+               scale=None, centers=None, n_components=0):
     """Manifold edges plus the links that keep a real-world mesh in one piece.
 
     - FAN: every pair of faces around a non-manifold edge;
@@ -225,6 +228,11 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
     proximity : float, reach as a fraction of the average radius (0 = no NEAR links).
     speck_fraction : float, area fraction below which a component is a speck (0 = none).
     scale : float, the average radius (computed when omitted).
+    centers : (n_faces, 3) float array, optional: the face centroids, when the caller
+        has them already.
+    n_components : int, the connected components across manifold edges when the caller
+        knows them (0: not known); with 1 the components are not searched again (fans
+        can only join them).
 
     Returns
     -------
@@ -243,12 +251,16 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
         lengths.append(np.full(i.size, np.linalg.norm(v[edge[0]] - v[edge[1]])))
         kinds.append(np.full(i.size, FAN, np.int8))
     n = f.shape[0]
-    p = np.concatenate(pairs)
-    a = similarity_matrix(FaceLinks(p, None, None), np.ones(p.shape[0]), n)
-    n_comp, comp = connected_components(a, directed=False)
-    if n_comp > 1 and (proximity > 0 or speck_fraction > 0):
-        centers = face_centers(v, f)
-        radius = mesh_scale(v, f, areas) if scale is None else scale
+    n_comp = 1
+    if n_components != 1 and (proximity > 0 or speck_fraction > 0):
+        p = np.concatenate(pairs)
+        a = similarity_matrix(FaceLinks(p, None, None), np.ones(p.shape[0]), n)
+        n_comp, comp = connected_components(a, directed=False)
+        del a, p
+    if n_comp > 1:
+        if centers is None:
+            centers = face_centers(v, f)
+        radius = mesh_scale(v, f, areas, centers=centers) if scale is None else scale
         comp_area = np.bincount(comp, weights=areas, minlength=n_comp)
         speck = comp_area < speck_fraction * comp_area.sum()
         if speck.all():
@@ -263,6 +275,8 @@ def face_links(vertices, faces, adjacency, areas, *, proximity=0.02, speck_fract
                 pairs.append(np.stack([idx, j[idx]], axis=1))
                 lengths.append(np.sqrt(np.minimum(areas[idx], areas[j[idx]])))
                 kinds.append(np.full(idx.size, kind, np.int8))
+    if len(pairs) == 1:  # one connected manifold: the edges are all its links
+        return base
     p = np.concatenate(pairs).astype(index_dtype(n))
     p.sort(axis=1)
     edges = np.full((p.shape[0], 2), -1, base.edges.dtype)

@@ -62,17 +62,22 @@ class MeshGeometry(ShortRepr):
         self.theta = None
 
 
-def mesh_geometry(v, f, adj, areas, params) -> MeshGeometry:
+def mesh_geometry(v, f, adj, areas, params, n_components=0) -> MeshGeometry:
     """:class:`MeshGeometry` of the scaled working mesh ``v``, ``f`` (adjacency ``adj``,
-    face areas ``areas``) for the resolved options ``params``."""
-    scale = shp.mesh_scale(v, f, areas)
+    face areas ``areas``, ``n_components`` components across manifold edges if known,
+    else 0) for the resolved options ``params``."""
+    # The centroids once for all three readers (one gather of every face's corners,
+    # which on a mesh whose vertices are numbered far from its faces is most of the cost).
+    centers = shp.face_centers(v, f)
+    scale = shp.mesh_scale(v, f, areas, centers=centers)
     if params["link_components"]:
         links = dg.face_links(v, f, adj, areas, proximity=params["proximity"],
-                              speck_fraction=params["speck_fraction"], scale=scale)
+                              speck_fraction=params["speck_fraction"], scale=scale,
+                              centers=centers, n_components=n_components)
     else:
         links = dg.manifold_links(v, adj)
-    theta = (dg.dihedral_angles(v, f, links) if params["concavity"] or params["sharp_angle"]
-             else None)
+    theta = (dg.dihedral_angles(v, f, links, centers=centers)
+             if params["concavity"] or params["sharp_angle"] else None)
     return MeshGeometry(scale=scale, links=links, theta=theta, n_faces=int(f.shape[0]),
                         key=_key(params))
 
@@ -80,5 +85,5 @@ def mesh_geometry(v, f, adj, areas, params) -> MeshGeometry:
 def prepared_geometry(prep, params) -> MeshGeometry:
     """:func:`mesh_geometry` of a :class:`~.repair.PreparedMesh` (scaled as the run scales it)."""
     v = prep.vertices * prep.scale
-    return mesh_geometry(v, prep.faces, prep.adjacency, prep.areas, params)
+    return mesh_geometry(v, prep.faces, prep.adjacency, prep.areas, params, prep.n_components)
 

@@ -43,6 +43,7 @@ def orient_faces(v, f, adj, areas0):
     faces : (n_faces, 3) int array, ``f`` itself when no face flips.
     flipped : (n_faces,) bool array.
     notes : list of str.
+    n_components : int, the connected components of the manifold links.
     """
     n = f.shape[0]
     p = adj.pairs
@@ -84,7 +85,7 @@ def orient_faces(v, f, adj, areas0):
         inward = int((~is_open & (volume < 0)).sum())
         notes.append(f"{int(flipped.sum())} faces flipped to a consistent orientation"
                      + (f" ({inward} closed component(s) were inside out)" if inward else ""))
-    return f, flipped, notes
+    return f, flipped, notes, int(n_comp)
 
 
 def _parity_flips(n, rows, cols, same, comp, n_comp):

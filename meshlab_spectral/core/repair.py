@@ -78,6 +78,8 @@ class PreparedMesh(ShortRepr):
     defects : dict, what was found: ``welded``, ``degenerate``, ``duplicate``,
         ``flipped``, ``nonmanifold``, ``unorientable`` (counts; 0 = none).
     notes : list of str, what was found and done, one sentence each.
+    n_components : int, connected components of the working faces across manifold
+        edges (0: not known).
     """
 
     vertices: np.ndarray
@@ -94,6 +96,7 @@ class PreparedMesh(ShortRepr):
     defects: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     source: tuple | None = field(default=None, repr=False)
+    n_components: int = 0
 
     @property
     def n_faces(self):
@@ -230,7 +233,7 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
     else:
         adj = face_adjacency(wf)
     working_areas = areas[kept]
-    wf, flipped, orient_notes = orient_faces(wv * scale, wf, adj, working_areas)
+    wf, flipped, orient_notes, n_components = orient_faces(wv * scale, wf, adj, working_areas)
     notes += orient_notes
     n_nm = int(adj.nonmanifold_edges.shape[0])
     if n_nm:
@@ -247,7 +250,7 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
                "nonmanifold": n_nm, "unorientable": int(any("cannot be oriented" in x for x in notes))}
     return PreparedMesh(vertices=wv, faces=wf, input_face=kept, vertex_map=vertex_map,
                         n_input_faces=n_in, partner=partner, flipped=flipped,
-                        n_nonmanifold_edges=n_nm, adjacency=adj,
+                        n_nonmanifold_edges=n_nm, adjacency=adj, n_components=n_components,
                         areas=_areas_after_flips(working_areas, wv * scale, wf, flipped),
                         scale=scale, defects=defects,
                         notes=notes, source=(vertices, faces,

@@ -342,7 +342,7 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     n_segments, k1, k2, face_groups = check_request(prep, k1, k2, n_segments, name, face_groups)
     watch.lap("checks")
     if geometry is None:
-        geometry = mesh_geometry(v, f, adj, areas, params)
+        geometry = mesh_geometry(v, f, adj, areas, params, prep.n_components)
         watch.lap("graph")  # (links and dihedral angles: the graph's own inputs)
     sig = face_signals(v, f, adj, areas, unit, k1, k2, params, geometry.scale)
     watch.lap("shape_index")

@@ -149,7 +149,8 @@ def face_centers(vertices: ArrayLike, faces: ArrayLike) -> Floats:
     return by_rows(lambda rows: corner_mean(v, f[rows]), f.shape[0])
 
 
-def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None) -> float:
+def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None,
+               centers: ArrayLike | None = None) -> float:
     """Average radius: area-weighted mean distance of the surface to its centroid.
 
     This is the normalisation the Princeton benchmark uses for the Cut
@@ -160,6 +161,7 @@ def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = 
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array
     areas : (n_faces,) float array, optional (computed when omitted)
+    centers : (n_faces, 3) float array, optional (:func:`face_centers`, computed when omitted)
 
     Returns
     -------
@@ -168,7 +170,7 @@ def mesh_scale(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = 
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces)
     areas = face_areas(v, f) if areas is None else np.asarray(areas, np.float64)
-    centers = face_centers(v, f)
+    centers = face_centers(v, f) if centers is None else np.asarray(centers, np.float64)
     total = areas.sum()
     centroid = (centers * areas[:, None]).sum(axis=0) / total
     return float((np.linalg.norm(centers - centroid, axis=1) * areas).sum() / total)
