@@ -7,7 +7,7 @@ import meshlab_spectral as mls
 from meshlab_spectral.core import dual_graph as dg
 from meshlab_spectral.testing import synthetic
 from meshlab_spectral.core.cheeger import cheeger_ratio
-from meshlab_spectral.core.coarsen import coarsen_graph, row_argmax
+from meshlab_spectral.core.coarsen import aggregate_graph, coarsen_graph, row_argmax
 from meshlab_spectral.evaluation import rand_index_error
 from meshlab_spectral.meshlab.curvature import principal_curvatures
 from meshlab_spectral.core.refine import merge_fragments, refine_boundaries
@@ -23,6 +23,30 @@ def sphere_graph():
 def test_row_argmax():
     a = sp.csr_matrix(np.array([[0, 2, 5], [1, 0, 0], [0, 0, 0]], float))
     assert row_argmax(a).tolist() == [2, 0, -1]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_aggregate_graph_is_the_dense_quotient(seed):
+    # Oracle: P^T A P with a dense 0/1 matrix P, diagonal zeroed; groups in shuffled
+    # order, one group with no entries outside itself, one group empty of nodes.
+    rng = np.random.default_rng(seed)
+    n, m = 40, 9
+    dense = np.triu(rng.random((n, n)) * (rng.random((n, n)) < 0.2), 1)
+    dense += dense.T
+    groups = rng.permutation(np.arange(n) % (m - 1))
+    lone = groups == 3
+    dense[lone] = 0
+    dense[:, lone] = 0
+    dense[np.ix_(lone, lone)] = 0.5  # weights inside the group only
+    np.fill_diagonal(dense, 0)
+    p = np.zeros((n, m))
+    p[np.arange(n), groups] = 1
+    want = p.T @ dense @ p
+    np.fill_diagonal(want, 0)
+    got = aggregate_graph(sp.csr_matrix(dense), groups, m)
+    assert got.shape == (m, m) and got.has_sorted_indices
+    assert np.allclose(got.toarray(), want, rtol=1e-12, atol=0)
+    assert got.nnz == np.count_nonzero(want)  # no stored zeros, no diagonal
 
 
 def test_coarsening_preserves_cut_and_volume_exactly():
