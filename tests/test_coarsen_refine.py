@@ -7,6 +7,7 @@ import meshlab_spectral as mls
 from meshlab_spectral.core import dual_graph as dg
 from meshlab_spectral.testing import synthetic
 from meshlab_spectral.core.cheeger import cheeger_ratio
+from meshlab_spectral.core import chunks, coarsen
 from meshlab_spectral.core.coarsen import aggregate_graph, coarsen_graph, row_argmax
 from meshlab_spectral.evaluation import rand_index_error
 from meshlab_spectral.meshlab.curvature import principal_curvatures
@@ -47,6 +48,59 @@ def test_aggregate_graph_is_the_dense_quotient(seed):
     assert got.shape == (m, m) and got.has_sorted_indices
     assert np.allclose(got.toarray(), want, rtol=1e-12, atol=0)
     assert got.nnz == np.count_nonzero(want)  # no stored zeros, no diagonal
+
+
+def _matching_by_hand(dense, volume, area, max_area, passes=5):
+    """Heavy-edge matching as its docstring states it, one node at a time."""
+    import math
+
+    n = dense.shape[0]
+
+    def priority(i, j):
+        lo, hi = min(i, j), max(i, j)
+        h = ((lo * 2654435761) ^ (hi * 40503)) % 1000003
+        w = dense[i, j] / math.sqrt(volume[i] * volume[j])
+        return math.floor(math.log(max(w, 1e-300)) / math.log(1.25)) + h / 1000003
+
+    def best(i, allowed):
+        top, arg = -np.inf, -1
+        for j in np.flatnonzero(dense[i]):  # in column order, the first of equals wins
+            if allowed(i, j) and priority(i, j) > top:
+                top, arg = priority(i, j), j
+        return arg
+
+    partner = [-1] * n
+    for _ in range(passes):
+        free = [p < 0 for p in partner]
+        choice = [best(i, lambda i, j: free[j] and area[i] + area[j] <= max_area)
+                  if free[i] else -1 for i in range(n)]
+        for i in range(n):
+            if choice[i] >= 0 and choice[choice[i]] == i:
+                partner[i] = choice[i]
+    rep = [min(i, p) if p >= 0 else i for i, p in enumerate(partner)]
+    out = list(rep)
+    for i in range(n):
+        if partner[i] < 0:
+            j = best(i, lambda i, j: area[i] + 2.0 * area[j] <= max_area)
+            if j >= 0 and partner[j] >= 0:
+                out[i] = rep[j]
+    return np.unique(out, return_inverse=True)[1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_heavy_edge_matching_is_the_rule_done_by_hand(seed, monkeypatch):
+    # Blocks of 7 rows, so every pass crosses block boundaries; some equal weights (ties).
+    monkeypatch.setattr(chunks, "ROWS_PER_BLOCK", 7)
+    monkeypatch.setattr(coarsen, "ROWS_PER_BLOCK", 7)
+    rng = np.random.default_rng(seed)
+    n = 60
+    dense = np.triu(rng.choice([0.5, 1.0, 1.0, 2.0, 3.7], (n, n))
+                    * (rng.random((n, n)) < 0.12), 1)
+    dense += dense.T
+    volume = dense.sum(axis=1) + 0.1
+    area = rng.random(n)
+    got = coarsen.heavy_edge_matching(sp.csr_matrix(dense), volume, area=area, max_area=1.2)
+    assert np.array_equal(got, _matching_by_hand(dense, volume, area, 1.2))
 
 
 def test_coarsening_preserves_cut_and_volume_exactly():

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from .chunks import by_rows, compact_ids, index_dtype
+from .chunks import ROWS_PER_BLOCK, by_rows, compact_ids, index_dtype
 from .reprs import ShortRepr
 
 __all__ = ["Coarsening", "aggregate_graph", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
@@ -145,25 +145,44 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
 
     norm = by_rows(priority, row.size)
 
-    def best_neighbour(may_link):
+    def best_neighbour(may_link, nodes=None):
         """Per node, the column of its highest-priority entry among those ``may_link``
-        (row, col) allows (the first of equal ones; -1 if none), a block of rows at a time."""
+        (row, col) allows (the first of equal ones; -1 if none), a block of rows at a time.
+        ``nodes`` (sorted): only these rows are read (-1 for the others), so that a pass
+        over the nodes still free reads their entries only."""
         def block(rows):
             e0, e1 = int(indptr[rows.start]), int(indptr[rows.stop])
             r, c = row[e0:e1], col[e0:e1]
             keep = may_link(r, c)
             return _row_argmax_of_entries(r[keep] - rows.start, c[keep], norm[e0:e1][keep],
                                           rows.stop - rows.start)
-        return by_rows(block, n)
+
+        if nodes is None:
+            return by_rows(block, n)
+        best = np.full(n, -1, np.int64)
+        for s in range(0, nodes.size, ROWS_PER_BLOCK):
+            sel = nodes[s:s + ROWS_PER_BLOCK]
+            starts = indptr[sel]
+            counts = indptr[sel + 1] - starts
+            # The entries of the selected rows, in order: each row's run start..start+count.
+            e = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
+            local = np.repeat(np.arange(sel.size), counts)
+            keep = may_link(row[e], col[e])
+            best[sel] = _row_argmax_of_entries(local[keep], col[e][keep], norm[e][keep],
+                                               sel.size)
+        return best
 
     def fits(r, c, share=1.0):
         return np.ones(r.size, bool) if max_area is None else area[r] + share * area[c] <= max_area
 
     idx = np.arange(n)
     partner = np.full(n, -1, np.int64)
-    for _ in range(passes):
+    for k in range(passes):
         free = partner < 0
-        best = best_neighbour(lambda r, c: free[r] & free[c] & fits(r, c))
+        # Only a free node's choice is read (and it points at a free node), so after
+        # the first pass only the free nodes' rows are scanned: the same choices.
+        best = best_neighbour(lambda r, c: free[r] & free[c] & fits(r, c),
+                              None if k == 0 else np.flatnonzero(free))
         if not (best >= 0).any():
             break
         mutual = free & (best >= 0)
@@ -172,7 +191,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
     rep = np.where(partner >= 0, np.minimum(idx, partner), idx)
     lonely = partner < 0
     if lonely.any():
-        best = best_neighbour(lambda r, c: fits(r, c, 2.0))
+        best = best_neighbour(lambda r, c: fits(r, c, 2.0), np.flatnonzero(lonely))
         join = lonely & (best >= 0) & (partner[np.maximum(best, 0)] >= 0)
         rep[join] = rep[best[join]]
     return compact_ids(rep, n)
