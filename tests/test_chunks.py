@@ -130,3 +130,37 @@ def test_equal_rows_takes_minus_zero_for_zero():
     order, new = chunks.equal_rows(rows)
     groups = [tuple(g) for g in np.split(order, np.flatnonzero(new)[1:])]
     assert sorted(groups) == [(0, 1, 2), (3, 4)]
+
+
+@pytest.mark.parametrize("bits", [64, 30, 25, 12])
+def test_order_by_pairs_is_the_lexsort_in_one_key_in_buckets_or_falling_back(bits, monkeypatch):
+    # span 1000 and 5000 rows take 23 bits: 64 one key, 30 eight buckets of lo, 25 250
+    # buckets, 12 the lexsort itself. Many ties (the row order must decide).
+    monkeypatch.setattr(chunks, "KEY_BITS", bits)
+    rng = np.random.default_rng(bits)
+    lo = rng.integers(0, 1000, 5000).astype(np.int32)
+    hi = rng.integers(0, 30, 5000).astype(np.int32) * 33
+    want = sorted(range(5000), key=lambda i: (lo[i], hi[i], i))
+    assert np.array_equal(chunks.order_by_pairs(lo, hi, 1000), want)
+
+
+@pytest.mark.parametrize("bits", [64, 14, 6])
+def test_face_adjacency_is_the_brute_force_one_whichever_sort_path(bits, monkeypatch):
+    # Random triangles on 12 vertices: boundary, manifold and non-manifold edges.
+    monkeypatch.setattr(chunks, "KEY_BITS", bits)
+    rng = np.random.default_rng(7)
+    f = np.array([rng.choice(12, 3, replace=False) for _ in range(40)])
+    count = {}
+    for i, face in enumerate(f.tolist()):
+        for j in range(3):
+            count.setdefault(tuple(sorted((face[j], face[(j + 1) % 3]))), []).append(i)
+    adj = face_adjacency(f)
+    assert sorted(map(tuple, adj.pairs.tolist())) == sorted(
+        tuple(v) for v in count.values() if len(v) == 2)
+    assert sorted(map(tuple, adj.edges.tolist())) == sorted(k for k, v in count.items() if len(v) == 2)
+    assert sorted(map(tuple, adj.nonmanifold_edges.tolist())) == sorted(
+        k for k, v in count.items() if len(v) > 2)
+    assert adj.n_boundary_edges == sum(len(v) == 1 for v in count.values())
+    # Edge order: by (lo, hi), as every stage after it reads them.
+    keys = adj.edges[:, 0].astype(np.int64) * 12 + adj.edges[:, 1]
+    assert np.all(np.diff(keys) > 0)

@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids", "equal_rows"]
+__all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids", "equal_rows",
+           "order_by_pairs"]
 
 #: Faces per block: 2^18 rows keep a (rows, 3, 3) float64 gather at 19 MB.
 ROWS_PER_BLOCK = 1 << 18
@@ -121,3 +122,51 @@ def by_rows(formula: Callable[[slice], np.ndarray], n_rows: int,
         out[start:start + block.shape[0]] = block
     assert out is not None
     return out
+
+
+#: Bits of the packed keys of :func:`order_by_pairs` (tests shrink it to reach its
+#: bucketed and fallback paths on small arrays).
+KEY_BITS = 64
+
+
+def order_by_pairs(lo: np.ndarray, hi: np.ndarray, span: int) -> np.ndarray:
+    """The order of rows sorted by ``(lo, hi)``, rows in their order within ties:
+    ``np.lexsort((np.arange(k), hi, lo))``, shape (k,) int64; ``lo``, ``hi`` in 0..span-1.
+
+    Each row's ``(lo, hi, row)`` is packed into one unsigned 64-bit key and the keys
+    are sorted by numpy's vectorised sort (an argsort of the same keys is 5-8x slower).
+    When the three do not fit in 64 bits, the rows are first grouped by the high bits of
+    ``lo`` (a stable argsort of 8- or 16-bit bucket numbers, a radix sort) and each
+    group's keys, holding only the low bits, are sorted alone: 29M half-edges of a
+    9.6M-face mesh in 1.7 s against 2.7 s for the argsort of one int64 key per edge.
+    """
+    k = lo.size
+    vbits = max(int(span - 1).bit_length(), 1)
+    rbits = max(int(k - 1).bit_length(), 1)
+    lbits = KEY_BITS - vbits - rbits  # bits of lo a key can hold
+    if lbits < 0 or (int(span - 1) >> max(lbits, 0)) >= 1 << 16:
+        return np.lexsort((np.arange(k), hi, lo))
+    n_buckets = (int(span - 1) >> lbits) + 1
+    if n_buckets == 1:
+        order, counts = None, [k]
+    else:
+        bucket = (lo >> lbits).astype(np.uint8 if n_buckets <= 256 else np.uint16)
+        order = np.argsort(bucket, kind="stable")
+        counts = np.bincount(bucket, minlength=n_buckets).tolist()
+        del bucket
+    rows = np.arange(k, dtype=np.uint64) if order is None else order.astype(np.uint64)
+    key = (lo if order is None else lo[order]).astype(np.uint64)
+    key &= np.uint64((1 << lbits) - 1)
+    key <<= np.uint64(vbits + rbits)
+    high = (hi if order is None else hi[order]).astype(np.uint64)
+    high <<= np.uint64(rbits)
+    key |= high
+    del high
+    key |= rows
+    del rows, order
+    start = 0
+    for count in counts:  # bucket by bucket (their keys share the high bits of lo)
+        key[start:start + count].sort()
+        start += count
+    key &= np.uint64((1 << rbits) - 1)
+    return key.astype(np.int64)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-from .chunks import by_rows, index_dtype
+from .chunks import by_rows, index_dtype, order_by_pairs
 from .reprs import ShortRepr
 from .shape_index import face_centers, mesh_scale
 
@@ -76,18 +76,18 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     n_faces = f.shape[0]
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)  # in the faces' own type (no int64 copy of them)
-    # One int64 key per edge, lo * span + hi (vertex ids are far below 2**31), made
-    # in place (each half-edge array is 24 bytes per face), and an unstable sort:
-    # 2-3x faster than a lexsort on (lo, hi, owner); the order of the faces within an
-    # edge's group is restored below where it matters (pairs: lower face first).
-    # span: the largest vertex id + 1 (every face's largest id is some edge's hi).
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b, out=b)
+    # Half-edges in edge order (by (lo, hi), the faces' order within an edge): a sort of
+    # packed keys (chunks.order_by_pairs). span: the largest vertex id + 1 (every
+    # face's largest id is some edge's hi).
     span = np.int64(f.max(initial=0)) + 1
-    key = np.minimum(a, b).astype(np.int64)
+    order = order_by_pairs(lo, hi, int(span))
+    key = lo[order].astype(np.int64)  # one int64 key per edge, lo * span + hi
+    del lo
     key *= span
-    key += np.maximum(a, b)
-    del b
-    order = np.argsort(key)
-    key = key[order]
+    key += hi[order]
+    del hi, b
     owner = np.floor_divide(order, 3, out=order)  # half-edge i belongs to face i // 3
     del order
     new = np.ones(key.size, dtype=bool)
@@ -95,12 +95,16 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     starts = np.flatnonzero(new)
     counts = np.diff(np.append(starts, key.size))
     two = starts[counts == 2]
-    pairs = np.sort(np.stack([owner[two], owner[two + 1]], axis=1), axis=1)
+    first, second = owner[two], owner[two + 1]
+    # Lower face first (np.minimum / np.maximum: the same pairs as a row sort, 4x faster).
+    pairs = np.empty((two.size, 2), index_dtype(n_faces))
+    np.minimum(first, second, out=pairs[:, 0])
+    np.maximum(first, second, out=pairs[:, 1])
+    del first, second
     # A face listing the same edge twice (degenerate) would pair with itself.
     keep = pairs[:, 0] != pairs[:, 1]
-    pairs, two = pairs[keep], two[keep]
-
-    pairs = pairs.astype(index_dtype(n_faces))
+    if not keep.all():
+        pairs, two = pairs[keep], two[keep]
     vertex_id = index_dtype(int(span))
 
     def vertices_of(at):
