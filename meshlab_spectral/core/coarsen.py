@@ -208,7 +208,7 @@ def aggregate_graph(a, groups, m):
     """
     a = sp.csr_matrix(a)
     dtype = index_dtype(max(int(m), 1))
-    g = np.asarray(groups).astype(dtype, copy=False)
+    g: np.ndarray = np.asarray(groups).astype(dtype, copy=False)
     rows = np.repeat(g, np.diff(a.indptr))  # the group of each entry's row
     cols = g[a.indices]
     off = rows != cols  # weights inside a group leave the graph (zero diagonal)
