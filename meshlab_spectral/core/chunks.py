@@ -154,19 +154,23 @@ def order_by_pairs(lo: np.ndarray, hi: np.ndarray, span: int) -> np.ndarray:
         order = np.argsort(bucket, kind="stable")
         counts = np.bincount(bucket, minlength=n_buckets).tolist()
         del bucket
-    rows = np.arange(k, dtype=np.uint64) if order is None else order.astype(np.uint64)
-    key = (lo if order is None else lo[order]).astype(np.uint64)
-    key &= np.uint64((1 << lbits) - 1)
-    key <<= np.uint64(vbits + rbits)
-    high = (hi if order is None else hi[order]).astype(np.uint64)
-    high <<= np.uint64(rbits)
-    key |= high
-    del high
-    key |= rows
-    del rows, order
+    # The keys, a block at a time (no full-size temporaries: 8 bytes per row beside
+    # the order): lo's low bits | hi | row.
+    key = np.empty(k, np.uint64)
+    low, shift_lo, shift_hi = np.uint64((1 << lbits) - 1), np.uint64(vbits + rbits), np.uint64(rbits)
+    for start in range(0, k, ROWS_PER_BLOCK):
+        stop = min(start + ROWS_PER_BLOCK, k)
+        rows = np.arange(start, stop) if order is None else order[start:stop]
+        block = lo[rows].astype(np.uint64)
+        block &= low
+        block <<= shift_lo
+        block |= hi[rows].astype(np.uint64) << shift_hi
+        block |= rows.astype(np.uint64)
+        key[start:stop] = block
+    del order
     start = 0
     for count in counts:  # bucket by bucket (their keys share the high bits of lo)
         key[start:start + count].sort()
         start += count
     key &= np.uint64((1 << rbits) - 1)
-    return key.astype(np.int64)
+    return key.view(np.int64)  # (the rows: below 2**63)
