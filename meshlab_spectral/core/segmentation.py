@@ -21,7 +21,7 @@ from .presets import DEFAULT_PRESET, resolve_options
 from .hierarchy import Hierarchy
 from .repair import PreparedMesh, prepare_mesh
 from .reprs import ShortRepr
-from .geometry import MeshGeometry, mesh_geometry
+from .geometry import mesh_geometry
 from .stages import (Postprocess, Stopwatch, check_request, cut_hierarchy, face_signals,
                      similarity_graph)
 
@@ -276,27 +276,19 @@ def segment_prepared(prepared: PreparedMesh, k1: ArrayLike, k2: ArrayLike,
                      n_segments: int | None = None, preset: str = DEFAULT_PRESET, *,
                      seed: int = 0, name: str = "input", progress: Progress | None = None,
                      face_groups: ArrayLike | None = None, threads: int | None = 1,
-                     repair: bool = True, geometry: MeshGeometry | None = None,
-                     **options) -> Segmentation:
+                     repair: bool = True, **options) -> Segmentation:
     """:func:`segment` on a working copy, with curvatures per *working* vertex.
 
     The host layer computes curvatures on ``prepared.vertices`` and
     ``prepared.faces`` directly (pymeshlab needs the repaired copy anyway)
     and calls this. Parameters as :func:`segment`; ``face_groups`` is per
-    input face; ``geometry``: :func:`~.geometry.prepared_geometry` of ``prepared``
-    with the same options, when the host computed it already (while its
-    curvature filter ran).
+    input face.
     """
     params = resolve_options(preset, options)
     if not repair and prepared.has_defects:
         raise MeshError(f"mesh {name}: " + "; ".join(prepared.notes)
                         + " (repair=False / --strict refuses such meshes)")
-    if geometry is not None and not geometry.fits(prepared.faces.shape[0], params):
-        raise ParameterError(f"mesh {name}: geometry= was made for another mesh or other "
-                             "options (link_components, proximity, speck_fraction, concavity), "
-                             "or was used by a run already")
-    args = (prepared, k1, k2, n_segments, preset, params, seed, name, progress, face_groups,
-            geometry)
+    args = (prepared, k1, k2, n_segments, preset, params, seed, name, progress, face_groups)
     if threads is None:
         return _segment(*args)
     with blas_threads(int(threads)):
@@ -332,8 +324,7 @@ def blas_threads(n: int) -> Iterator[None]:
                 _LIMIT["limiter"] = None
 
 
-def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, face_groups,
-             geometry):
+def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, face_groups):
     watch = Stopwatch()
     f, adj, areas, unit = prep.faces, prep.adjacency, prep.areas, prep.scale
     # Work on the mesh scaled by a power of two (exact; see unit_scale): lengths
@@ -341,13 +332,12 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     v = prep.vertices * unit
     n_segments, k1, k2, face_groups = check_request(prep, k1, k2, n_segments, name, face_groups)
     watch.lap("checks")
-    if geometry is None:
-        geometry = mesh_geometry(v, f, adj, areas, params, prep.n_components)
-        watch.lap("graph")  # (links and dihedral angles: the graph's own inputs)
+    geometry = mesh_geometry(v, f, adj, areas, params, prep.n_components)
+    watch.lap("graph")  # (links and dihedral angles: the graph's own inputs)
     sig = face_signals(v, f, adj, areas, unit, k1, k2, params, geometry.scale)
     watch.lap("shape_index")
     graph = similarity_graph(v, f, areas, geometry, sig, params)
-    geometry.release()
+    del geometry  # its per-link arrays live on in the graph's matrices
     del v  # not read after the graph (24 bytes per vertex less while coarsening)
     watch.lap("graph")
     hier, base, base_area, groups, coarse = cut_hierarchy(

@@ -110,10 +110,7 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     name : str, optional
         The mesh's name in messages (default: its file name or label).
     threads : int or None
-        BLAS threads during the call (see :func:`segment`); other than 1, the mesh's
-        curvature-free geometry is also computed while pymeshlab's curvature filter
-        runs, on a second thread (faster on 2 or more cores; the same labels; a
-        higher memory peak).
+        BLAS threads during the call (see :func:`segment`).
     **options
         Overrides of the preset's values.
 
@@ -151,12 +148,11 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
                         + " (repair=False / --strict refuses such meshes)")
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
-    k1, k2, filtered, geometry = _curvatures(prep, preset, options, curvature_method, name,
-                                             beside=threads != 1)
+    k1, k2, filtered = _pymeshlab_curvatures(prep, preset, options, curvature_method, name)
     t_curv, c_curv = time.perf_counter() - t, time.process_time() - c
     seg = segment_prepared(prep, k1, k2, n_segments=n_segments, preset=preset, seed=seed,
                            name=name, progress=progress, face_groups=face_groups,
-                           threads=threads, geometry=geometry, **options)
+                           threads=threads, **options)
     if prep.n_nonmanifold_edges and filtered:
         seg.notes.append("pymeshlab's curvature is computed on a copy split at the "
                          "non-manifold edges")
@@ -167,31 +163,6 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     seg.timings["checks"] += t_chk
     seg.cpu_timings["checks"] += c_chk
     return seg
-
-
-def _curvatures(prep, preset, options, curvature_method, name, beside):
-    """(k1, k2, whether the filter ran, MeshGeometry or None).
-
-    With ``beside`` (a call allowed more than one thread) the mesh's curvature-free
-    geometry (:func:`~meshlab_spectral.core.geometry.prepared_geometry`: links,
-    dihedral angles, average radius) is computed in this thread while pymeshlab's
-    filter runs in another: the filter releases the GIL, so the two share the
-    machine's cores (2.4M faces: about 2 s of ~4 s of filter hidden). The labels are
-    the same; the peak memory is higher (the geometry's arrays beside pymeshlab's copy).
-    """
-    params = resolve_options(preset, options)
-    if not beside or params["curvature_scale"]:
-        return (*_pymeshlab_curvatures(prep, preset, options, curvature_method, name), None)
-    from concurrent.futures import ThreadPoolExecutor
-
-    from ..core.geometry import prepared_geometry
-
-    with ThreadPoolExecutor(1, thread_name_prefix="meshlab-spectral-curvature") as pool:
-        filtered = pool.submit(_pymeshlab_curvatures, prep, preset, options, curvature_method,
-                               name)
-        geometry = prepared_geometry(prep, params)  # (on error: the pool waits for the filter)
-        k1, k2, ran = filtered.result()
-    return k1, k2, ran, geometry
 
 
 def _pymeshlab_curvatures(prep, preset, options, curvature_method, name):
