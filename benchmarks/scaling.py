@@ -104,8 +104,8 @@ print(json.dumps({"load": load[0], "stages": stages, "cpu_stages": cpu_stages,
 """
 
 
-def run_one(path, k, preset, threads=1):
-    out = subprocess.run([sys.executable, "-c", CHILD, path, str(k), preset, ROOT, str(threads)],
+def run_one(path, k, preset, threads=1, code=ROOT):
+    out = subprocess.run([sys.executable, "-c", CHILD, path, str(k), preset, code, str(threads)],
                          capture_output=True, text=True, timeout=3600)
     if out.returncode != 0:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else f"exit {out.returncode}"}
@@ -124,13 +124,16 @@ def main():
     p.add_argument("--threads", default="1",
                    help="comma-separated thread counts (the call's threads=); several are run "
                         "interleaved, mesh by mesh and run by run, so their times compare side by side")
+    p.add_argument("--code", default=ROOT,
+                   help="comma-separated checkouts of the package to time (default: this one), "
+                        "e.g. a `git worktree` of an older commit: run interleaved like --threads")
     p.add_argument("--out", default=os.path.join(HERE, "results", "scaling"))
     a = p.parse_args()
     if not os.path.isfile(a.psb):
         sys.exit(f"--psb {a.psb}: no such file; pass the Princeton Segmentation Benchmark archive "
                  "(../shared/psb/psb-dev.tar.xz from the project root)")
     sizes = [int(s) for s in a.sizes.split(",")]
-    thread_counts = [int(t) for t in a.threads.split(",")]
+    configs = [(os.path.abspath(c), int(t)) for c in a.code.split(",") for t in a.threads.split(",")]
     os.makedirs(a.out, exist_ok=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -140,12 +143,14 @@ def main():
         meshes = [("psb", *v) for _, v in sorted(psb.items())]
         meshes += [("torus", *v) for v in make_tori(sizes, tmp).values()]
         for kind, path, n in meshes:
-            by_threads = {t: [] for t in thread_counts}
+            by_config = {c: [] for c in configs}
             for _ in range(a.runs):
-                for t in thread_counts:
-                    by_threads[t].append(run_one(path, a.segments, a.preset, t))
-            for t, runs in by_threads.items():
+                for code, t in configs:
+                    by_config[code, t].append(run_one(path, a.segments, a.preset, t, code))
+            for (code, t), runs in by_config.items():
                 rows.append(summarise(kind, n, t, runs))
+                if len({c for c, _ in configs}) > 1:  # several checkouts: say whose row
+                    rows[-1].update(code=code, mesh=f"{kind} ({os.path.basename(code)})")
                 print(json.dumps(rows[-1]), flush=True)
     report(rows, a, sys.argv)
 
