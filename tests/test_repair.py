@@ -174,3 +174,19 @@ def test_a_one_shot_working_copy_of_a_mesh_with_defects_is_its_own():
     assert not np.shares_memory(once.vertices, v2) and not np.shares_memory(once.faces, f2)
     assert np.array_equal(once.vertices, kept.vertices) and np.array_equal(once.faces, kept.faces)
     assert np.array_equal(once.partner, kept.partner)
+
+
+@pytest.mark.parametrize("where", ["in the surface", "alone, as a pillow", "alone, reversed"])
+def test_a_repeated_face_is_found_in_a_surface_or_as_a_pillow_of_two(where):
+    # In a surface the copy makes its three edges non-manifold; two lone faces on the same
+    # corners are manifold, each linked to the other across all three edges.
+    v, f = synthetic.uv_sphere(1.0, n_rings=10, n_around=12)
+    if where == "in the surface":
+        f2 = np.vstack([f, f[5:6]])
+    else:
+        tri = np.array([[0, 1, 2]]) + len(v)
+        v = np.vstack([v, [[3.0, 0, 0], [4.0, 0, 0], [3.0, 1, 0]]])
+        f2 = np.vstack([f, tri, tri if where == "alone, as a pillow" else tri[:, ::-1]])
+    prep = prepare_mesh(v, f2, "with a repeated face")
+    assert prep.defects["duplicate"] == 1
+    assert prepare_mesh(v, f2[:-1], "without it").defects["duplicate"] == 0

@@ -82,6 +82,60 @@ def _row_argmax_of_entries(row, col, val, n):
     return best
 
 
+def _best_of_rows(nodes, indptr, row, col, value, may_link, n):
+    """:func:`_row_argmax_of_entries` of the entries ``may_link`` allows in rows ``nodes``
+    (sorted) of a csr pattern (``indptr``, ``row``/``col`` per entry, ``value`` per
+    entry), a block of rows at a time: (n,) int64, -1 in the other rows."""
+    best = np.full(n, -1, np.int64)
+    for s in range(0, nodes.size, ROWS_PER_BLOCK):
+        sel = nodes[s:s + ROWS_PER_BLOCK]
+        starts = indptr[sel]
+        counts = indptr[sel + 1] - starts
+        # The entries of the selected rows, in order: each row's run start..start+count.
+        e = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
+        local = np.repeat(np.arange(sel.size), counts)
+        keep = may_link(row[e], col[e])
+        best[sel] = _row_argmax_of_entries(local[keep], col[e][keep], value[e][keep], sel.size)
+    return best
+
+
+def _priorities(row, col, data, volume, salt):
+    """Each entry's matching priority (:func:`heavy_edge_matching`), shape (nnz,)."""
+
+    def priority(entries):
+        # Per entry, in blocks (one entry per link, two per edge: on a 10M-face mesh
+        # each full-size array is 240 MB); each entry's value is that of the plain
+        # expression in the comments, computed by the same operations.
+        r, c, w = row[entries], col[entries], data[entries]
+        norm = volume[r]
+        norm *= volume[c]
+        np.sqrt(norm, out=norm)
+        np.divide(w, norm, out=norm)  # data / sqrt(vol_row * vol_col)
+        # Deterministic tie-break, symmetric in (i, j): every edge then has one
+        # priority seen from both ends, so locally best edges are mutual and the
+        # passes converge to a near-maximal matching even on regular meshes.
+        h = np.minimum(r, c).astype(np.int64)
+        h *= 2654435761
+        hi = np.maximum(r, c).astype(np.int64)
+        hi *= 40503
+        h ^= hi
+        del hi
+        h %= 1000003  # ((lo * 2654435761) ^ (hi * 40503)) % 1000003
+        if salt:
+            h = (h * (2 * salt + 1) + 7919 * salt) % 1000003
+        # Weights within 25 % of each other count as equal and the hash decides:
+        # smoothly varying weights would otherwise make every node point "uphill"
+        # and few choices would be mutual. Much weaker (concave) edges still lose.
+        np.maximum(norm, 1e-300, out=norm)
+        np.log(norm, out=norm)
+        norm /= np.log(1.25)
+        np.floor(norm, out=norm)
+        norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
+        return norm
+
+    return by_rows(priority, row.size)
+
+
 def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, salt=0):
     """One round of heavy-edge matching (pairs, plus leftovers joining a neighbour).
 
@@ -112,38 +166,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
     row = np.repeat(np.arange(n, dtype=col.dtype), np.diff(indptr))
     area = None if max_area is None else np.asarray(area)
 
-    def priority(entries):
-        # Per entry, in blocks (one entry per link, two per edge: on a 10M-face mesh
-        # each full-size array is 240 MB); each entry's value is that of the plain
-        # expression in the comments, computed by the same operations.
-        r, c, data = row[entries], col[entries], csr.data[entries]
-        norm = volume[r]
-        norm *= volume[c]
-        np.sqrt(norm, out=norm)
-        np.divide(data, norm, out=norm)  # data / sqrt(vol_row * vol_col)
-        # Deterministic tie-break, symmetric in (i, j): every edge then has one
-        # priority seen from both ends, so locally best edges are mutual and the
-        # passes converge to a near-maximal matching even on regular meshes.
-        h = np.minimum(r, c).astype(np.int64)
-        h *= 2654435761
-        hi = np.maximum(r, c).astype(np.int64)
-        hi *= 40503
-        h ^= hi
-        del hi
-        h %= 1000003  # ((lo * 2654435761) ^ (hi * 40503)) % 1000003
-        if salt:
-            h = (h * (2 * salt + 1) + 7919 * salt) % 1000003
-        # Weights within 25 % of each other count as equal and the hash decides:
-        # smoothly varying weights would otherwise make every node point "uphill"
-        # and few choices would be mutual. Much weaker (concave) edges still lose.
-        np.maximum(norm, 1e-300, out=norm)
-        np.log(norm, out=norm)
-        norm /= np.log(1.25)
-        np.floor(norm, out=norm)
-        norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
-        return norm
-
-    norm = by_rows(priority, row.size)
+    norm = _priorities(row, col, csr.data, np.asarray(volume), salt)
 
     def best_neighbour(may_link, nodes=None):
         """Per node, the column of its highest-priority entry among those ``may_link``
@@ -159,18 +182,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
 
         if nodes is None:
             return by_rows(block, n)
-        best = np.full(n, -1, np.int64)
-        for s in range(0, nodes.size, ROWS_PER_BLOCK):
-            sel = nodes[s:s + ROWS_PER_BLOCK]
-            starts = indptr[sel]
-            counts = indptr[sel + 1] - starts
-            # The entries of the selected rows, in order: each row's run start..start+count.
-            e = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
-            local = np.repeat(np.arange(sel.size), counts)
-            keep = may_link(row[e], col[e])
-            best[sel] = _row_argmax_of_entries(local[keep], col[e][keep], norm[e][keep],
-                                               sel.size)
-        return best
+        return _best_of_rows(nodes, indptr, row, col, norm, may_link, n)
 
     def fits(r, c, share=1.0):
         return np.ones(r.size, bool) if max_area is None else area[r] + share * area[c] <= max_area
