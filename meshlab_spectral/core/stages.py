@@ -1,7 +1,9 @@
 """Stages of :func:`~.segmentation.segment`, each a function of arrays (numpy/scipy only).
 
 In the order data flows: :func:`check_request` (the count, curvatures and face
-groups checked against the working copy), :func:`face_signals` (shape index,
+groups checked against the working copy), :func:`.geometry.mesh_geometry` (its own
+module: the average radius, links and dihedral angles, which no curvature enters),
+:func:`face_signals` (shape index,
 curvedness and flatness per face, from the input's curvatures or the surface's
 at a fixed scale), :func:`similarity_graph` (the dual graph's weights and volumes),
 :func:`cut_hierarchy` (coarsening, then the recursive cuts), :class:`Postprocess`
