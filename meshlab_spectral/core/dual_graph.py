@@ -48,6 +48,8 @@ class FaceAdjacency(ShortRepr):
     boundary_edges : (n_boundary_edges, 2) int array, the vertices of each boundary edge.
     boundary_faces : (n_boundary_edges,) int64 array, the face of each boundary edge.
     nonmanifold_faces : list of int64 arrays, the faces around each non-manifold edge.
+    same_direction : (n_pairs,) bool array: both faces walk the shared edge the same
+        way (their orientations disagree across it).
     """
 
     pairs: np.ndarray
@@ -57,6 +59,7 @@ class FaceAdjacency(ShortRepr):
     boundary_edges: np.ndarray | None = None
     boundary_faces: np.ndarray | None = None
     nonmanifold_faces: list | None = None
+    same_direction: np.ndarray | None = None
 
 
 def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
@@ -77,6 +80,7 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)  # in the faces' own type (no int64 copy of them)
     lo = np.minimum(a, b)
+    forward = a < b  # the face walks its edge from lo to hi
     hi = np.maximum(a, b, out=b)
     # Half-edges in edge order (by (lo, hi), the faces' order within an edge): a sort of
     # packed keys (chunks.order_by_pairs). span: the largest vertex id + 1 (every
@@ -88,6 +92,7 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     key *= span
     key += hi[order]
     del hi, b
+    forward = forward[order]
     owner = np.floor_divide(order, 3, out=order)  # half-edge i belongs to face i // 3
     del order
     new = np.ones(key.size, dtype=bool)
@@ -105,6 +110,8 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
     keep = pairs[:, 0] != pairs[:, 1]
     if not keep.all():
         pairs, two = pairs[keep], two[keep]
+    same = forward[two] == forward[two + 1]
+    del forward
     vertex_id = index_dtype(int(span))
 
     def vertices_of(at):
@@ -120,6 +127,7 @@ def face_adjacency(faces: ArrayLike) -> FaceAdjacency:
         boundary_edges=vertices_of(one),
         boundary_faces=owner[one],
         nonmanifold_faces=[np.unique(owner[s:s + c]) for s, c in zip(many, counts[counts > 2])],
+        same_direction=same,
     )
 
 

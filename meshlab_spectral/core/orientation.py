@@ -47,9 +47,13 @@ def orient_faces(v, f, adj, areas0):
     """
     n = f.shape[0]
     p = adj.pairs
-    d0, d1 = _edge_direction(f, p, adj.edges)
-    # Consistent neighbours walk the shared edge in opposite directions.
-    same = d0 == d1
+    # Consistent neighbours walk the shared edge in opposite directions (face_adjacency
+    # read it off the half-edges it sorted; by the faces' corners otherwise).
+    if adj.same_direction is not None:
+        same = adj.same_direction
+    else:
+        d0, d1 = _edge_direction(f, p, adj.edges)
+        same = d0 == d1
     # One entry per link is enough: undirected components also follow each link backwards
     # (scipy reads the transpose itself), so the symmetric matrix (twice the entries) is not
     # built for this (1.1 s of the working copy at 10M faces).

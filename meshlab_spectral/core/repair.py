@@ -234,6 +234,9 @@ def prepare_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
         adj = face_adjacency(wf)
     working_areas = areas[kept]
     wf, flipped, orient_notes, n_components = orient_faces(wv * scale, wf, adj, working_areas)
+    if flipped.any() and adj.same_direction is not None:  # (directions of the oriented faces)
+        adj = dataclasses.replace(adj, same_direction=adj.same_direction
+                                  ^ flipped[adj.pairs[:, 0]] ^ flipped[adj.pairs[:, 1]])
     notes += orient_notes
     n_nm = int(adj.nonmanifold_edges.shape[0])
     if n_nm:
