@@ -174,7 +174,7 @@ def test_paper_weights_with_strength():
 
 def _surface_weights(**options):
     from meshlab_spectral.core import presets, stages
-    from meshlab_spectral.core.geometry import prepared_geometry
+    from meshlab_spectral.core.geometry import mesh_geometry
     from meshlab_spectral.core.repair import prepare_mesh
 
     v0, f0, _ = synthetic.sphere_chain(2, n_rings=60, n_around=24)
@@ -182,7 +182,7 @@ def _surface_weights(**options):
     params = presets.resolve_options("surface", options)
     v = prep.vertices * prep.scale
     zero = np.zeros(len(v0))
-    geometry = prepared_geometry(prep, params)
+    geometry = mesh_geometry(v, prep.faces, prep.adjacency, prep.areas, params, prep.n_components)
     sig = stages.face_signals(v, prep.faces, prep.adjacency, prep.areas, prep.scale, zero, zero,
                               params, geometry.scale)
     return stages.similarity_graph(v, prep.faces, prep.areas, geometry, sig, params).adjacency

@@ -195,15 +195,17 @@ def test_a_repeated_face_is_found_in_a_surface_or_as_a_pillow_of_two(where):
 def test_the_adjacency_knows_which_neighbours_disagree_and_the_working_copy_agrees():
     # A consistently oriented sphere with known faces reversed: two neighbours walk their
     # edge the same way exactly when one of them was reversed (oracle: the corners).
-    from meshlab_spectral.core.orientation import _edge_direction
-
     v, f = synthetic.uv_sphere(1.0, n_rings=12, n_around=16)
     rev = np.random.default_rng(3).random(len(f)) < 0.3
     f2 = np.where(rev[:, None], f[:, ::-1], f)
     adj = face_adjacency(f2)
     p, q = adj.pairs[:, 0], adj.pairs[:, 1]
     assert np.array_equal(adj.same_direction, rev[p] ^ rev[q])
-    d0, d1 = _edge_direction(f2, adj.pairs, adj.edges)
-    assert np.array_equal(adj.same_direction, d0 == d1)
+    def forward(face_ids):  # the face walks the edge from edges[:, 0] to edges[:, 1]
+        ff, a, b = f2[face_ids], adj.edges[:, 0], adj.edges[:, 1]
+        return (((ff[:, 0] == a) & (ff[:, 1] == b)) | ((ff[:, 1] == a) & (ff[:, 2] == b))
+                | ((ff[:, 2] == a) & (ff[:, 0] == b)))
+
+    assert np.array_equal(adj.same_direction, forward(p) == forward(q))
     prep = prepare_mesh(v, f2, "flipped sphere")
     assert prep.defects["flipped"] == int(rev.sum()) and not prep.adjacency.same_direction.any()

@@ -16,7 +16,7 @@ from . import dual_graph as dg
 from . import shape_index as shp
 from .reprs import ShortRepr
 
-__all__ = ["MeshGeometry", "mesh_geometry", "prepared_geometry"]
+__all__ = ["MeshGeometry", "mesh_geometry"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -53,10 +53,4 @@ def mesh_geometry(v, f, adj, areas, params, n_components=0) -> MeshGeometry:
     theta = (dg.dihedral_angles(v, f, links, centers=centers)
              if params["concavity"] or params["sharp_angle"] else None)
     return MeshGeometry(scale=scale, links=links, theta=theta)
-
-
-def prepared_geometry(prep, params) -> MeshGeometry:
-    """:func:`mesh_geometry` of a :class:`~.repair.PreparedMesh` (scaled as the run scales it)."""
-    v = prep.vertices * prep.scale
-    return mesh_geometry(v, prep.faces, prep.adjacency, prep.areas, params, prep.n_components)
 

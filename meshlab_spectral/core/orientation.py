@@ -18,16 +18,6 @@ from .chunks import by_rows
 __all__ = ["orient_faces"]
 
 
-def _edge_direction(faces, pairs, edges):
-    """For each pair, whether face 0 (resp. 1) walks the shared edge from edges[:, 0] to [:, 1]."""
-    def forward(fi):
-        ff = faces[fi]
-        a, b = edges[:, 0], edges[:, 1]
-        return (((ff[:, 0] == a) & (ff[:, 1] == b)) | ((ff[:, 1] == a) & (ff[:, 2] == b))
-                | ((ff[:, 2] == a) & (ff[:, 0] == b)))
-    return forward(pairs[:, 0]), forward(pairs[:, 1])
-
-
 def orient_faces(v, f, adj, areas0):
     """Flip faces to a consistent orientation per component (the module doc).
 
@@ -35,7 +25,8 @@ def orient_faces(v, f, adj, areas0):
     ----------
     v : (n_vertices, 3) float array
     f : (n_faces, 3) int array
-    adj : FaceAdjacency of ``f``.
+    adj : FaceAdjacency of ``f`` (from :func:`~.dual_graph.face_adjacency`, with its
+        ``same_direction``).
     areas0 : (n_faces,) float array, the areas of ``f``.
 
     Returns
@@ -48,12 +39,8 @@ def orient_faces(v, f, adj, areas0):
     n = f.shape[0]
     p = adj.pairs
     # Consistent neighbours walk the shared edge in opposite directions (face_adjacency
-    # read it off the half-edges it sorted; by the faces' corners otherwise).
-    if adj.same_direction is not None:
-        same = adj.same_direction
-    else:
-        d0, d1 = _edge_direction(f, p, adj.edges)
-        same = d0 == d1
+    # read it off the half-edges it sorted).
+    same = adj.same_direction
     # One entry per link is enough: undirected components also follow each link backwards
     # (scipy reads the transpose itself), so the symmetric matrix (twice the entries) is not
     # built for this (1.1 s of the working copy at 10M faces).
