@@ -79,7 +79,7 @@ def test_compact_ids_is_uniques_inverse():
     ids = rng.integers(0, 30, size=200) * 3  # gaps: most ids in 0..89 are absent
     got = chunks.compact_ids(ids, 90)
     assert np.array_equal(got, np.unique(ids, return_inverse=True)[1])
-    assert got.dtype == np.int64
+    assert got.dtype == chunks.index_dtype(90)
 
 
 def _lexsort_groups(rows):
@@ -164,3 +164,14 @@ def test_face_adjacency_is_the_brute_force_one_whichever_sort_path(bits, monkeyp
     # Edge order: by (lo, hi), as every stage after it reads them.
     keys = adj.edges[:, 0].astype(np.int64) * 12 + adj.edges[:, 1]
     assert np.all(np.diff(keys) > 0)
+
+
+def test_slab_ids_cut_the_longest_axis_into_equal_counts():
+    rng = np.random.default_rng(4)
+    p = rng.uniform(size=(1000, 3)) * [1.0, 5.0, 2.0]
+    slab = chunks.slab_ids(p, 4)
+    assert np.array_equal(np.bincount(slab), [250] * 4)
+    # Consecutive along y: every point of slab i lies below every point of slab i + 1.
+    for i in range(3):
+        assert p[slab == i, 1].max() < p[slab == i + 1, 1].min()
+    assert np.array_equal(chunks.slab_ids(p, 1), np.zeros(1000))

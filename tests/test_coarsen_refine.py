@@ -317,3 +317,16 @@ def test_refine_boundaries_moves_exactly_the_faces_the_rule_says(seed):
     z = v[f].mean(axis=1)[:, 2]
     labels = np.digitize(z + rng.normal(0, 0.15, z.size), [-0.3, 0.4])  # 3 noisy bands
     assert np.array_equal(refine_boundaries(a, labels, 3), _refine_by_loops(a, labels, 3))
+
+
+def test_entry_rows_of_any_slice_are_the_full_row_array_sliced():
+    from meshlab_spectral.core.coarsen import _entry_rows
+
+    rng = np.random.default_rng(8)
+    counts = rng.integers(0, 4, size=40)  # empty rows included
+    counts[[0, 39]] = 0
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    full = np.repeat(np.arange(40), counts)
+    for e0, e1 in [(0, full.size), (0, 0), (full.size, full.size), (3, 4)] + [
+            tuple(sorted(rng.integers(0, full.size + 1, size=2))) for _ in range(50)]:
+        assert np.array_equal(_entry_rows(indptr, slice(e0, e1)), full[e0:e1])

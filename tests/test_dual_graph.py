@@ -185,7 +185,10 @@ def _surface_weights(**options):
     geometry = mesh_geometry(v, prep.faces, prep.adjacency, prep.areas, params, prep.n_components)
     sig = stages.face_signals(v, prep.faces, prep.adjacency, prep.areas, prep.scale, zero, zero,
                               params, geometry.scale)
-    return stages.similarity_graph(v, prep.faces, prep.areas, geometry, sig, params).adjacency
+    weights, lengths, cell, by_area = stages.link_weights(v, prep.faces, prep.areas, geometry,
+                                                          sig, params)
+    return stages.similarity_graph(geometry.links.pairs, weights, lengths, prep.areas, cell,
+                                   by_area).adjacency
 
 
 def test_band_curvedness_reaches_the_weights():
@@ -272,3 +275,27 @@ def test_nearest_other_component_at_any_distance_for_a_finely_meshed_speck():
     assert np.all(comp[j[comp == 0]] != 0)
     rest = comp != 0
     assert np.array_equal(j[rest] >= 0, truth[rest] <= 0.01)
+
+
+@pytest.mark.parametrize("repeat", [False, True])
+def test_matrices_sharing_one_pattern_equal_one_conversion_each(repeat):
+    # The graph's weights and lengths from one conversion (stages._same_pattern) against
+    # a similarity_matrix of each: the same pattern and values; with a repeated pair
+    # (weights added up) as well.
+    from meshlab_spectral.core import stages
+
+    v, f = synthetic.uv_sphere(1.0, 6, 8)
+    links = dg.manifold_links(v, dg.face_adjacency(f))
+    if repeat:
+        links = dg.FaceLinks(pairs=np.vstack([links.pairs, links.pairs[:3]]),
+                             lengths=np.append(links.lengths, links.lengths[:3]),
+                             kind=np.append(links.kind, links.kind[:3]),
+                             edges=np.vstack([links.edges, links.edges[:3]]))
+    rng = np.random.default_rng(2)
+    weights = [rng.uniform(size=links.pairs.shape[0]), rng.uniform(size=links.pairs.shape[0])]
+    got = stages._same_pattern(links, weights, f.shape[0])
+    for m, w in zip(got, weights):
+        one = dg.similarity_matrix(links, w, f.shape[0])
+        assert np.array_equal(m.indptr, one.indptr) and np.array_equal(m.indices, one.indices)
+        assert np.array_equal(m.data, one.data)
+    assert np.shares_memory(got[0].indices, got[1].indices) != repeat

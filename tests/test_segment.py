@@ -259,7 +259,7 @@ def test_paper_preset_feeds_the_published_weights_to_the_graph(monkeypatch):
     # End to end: curvatures chosen so that some faces are in the hyperbolic band
     # (0.25, 0.5] and others not; the paper's graph has exactly 0.1 for pairs with
     # both faces in the band and 1 elsewhere.
-    from meshlab_spectral.core import dual_graph, shape_index
+    from meshlab_spectral.core import shape_index, stages
 
     v, f = synthetic.uv_sphere(1.0, 8, 10)
     z = v[:, 2]
@@ -268,14 +268,14 @@ def test_paper_preset_feeds_the_published_weights_to_the_graph(monkeypatch):
     k1 = np.where(z > 0, 0.3, 1.0)
     k2 = np.where(z > 0, -1.0, 1.0)
     seen = {}
-    real = dual_graph.similarity_matrix
+    real = stages._same_pattern
 
     def spy(links, weights, n):
-        if "w" not in seen:  # the first matrix is the similarity graph (then plain lengths)
-            seen["links"], seen["w"] = links, np.asarray(weights)
+        # The similarity graph's weights (then the plain lengths, same links).
+        seen["links"], seen["w"] = links, np.asarray(weights[0])
         return real(links, weights, n)
 
-    monkeypatch.setattr(dual_graph, "similarity_matrix", spy)
+    monkeypatch.setattr(stages, "_same_pattern", spy)
     seg = ms_.segment(v, f, k1, k2, n_segments=2, preset="paper")
     fk1, fk2 = shape_index.face_principal_curvatures(f, k1, k2)
     si = shape_index.shape_index(fk1, fk2)

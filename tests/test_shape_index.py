@@ -105,3 +105,46 @@ def test_corner_mean_is_numpys_mean_over_the_corners_bit_for_bit():
     f = rng.integers(0, 50, size=(200, 3)).astype(np.int32)
     for values in (rng.normal(size=50) * 1e3, rng.normal(size=(50, 3))):
         assert np.array_equal(corner_mean(values, f), values[f].mean(axis=1))
+
+
+def _shuffled_torus(seed=5):
+    # Vertices and faces in random order, so every slab's piece has faces crossing in
+    # from the others all along its border.
+    v, f, _ = synthetic.torus(3.0, 1.0, 40, 20)
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(v.shape[0])
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(perm.size)
+    return v[perm], inverse[f][rng.permutation(f.shape[0])]
+
+
+def test_discrete_curvature_in_pieces_equals_the_whole_mesh_bit_for_bit(monkeypatch):
+    from meshlab_spectral.meshlab import curvature
+
+    v, f = _shuffled_torus()
+    whole = principal_curvatures(v, f)
+    calls = []
+    real = curvature._filter_values
+    monkeypatch.setattr(curvature, "_filter_values",
+                        lambda *a: calls.append(a[2].shape[0]) or real(*a))
+    monkeypatch.setattr(curvature, "PIECE_FACES", 200)
+    pieces = principal_curvatures(v, f)
+    assert len(calls) == -(-f.shape[0] // 200) and max(calls) < f.shape[0]
+    assert np.array_equal(pieces[0], whole[0]) and np.array_equal(pieces[1], whole[1])
+    # The values are the torus's, not zeros: the outer equator's k1 is 1 / minor radius.
+    assert np.percentile(whole[0], 90) > 0.8
+
+
+def test_a_mesh_refused_in_pieces_goes_through_the_whole_mesh_repair(monkeypatch):
+    # A fin on one edge makes it non-manifold: the filter refuses the piece holding it,
+    # and the curvature is the whole mesh's, computed on the split copy as before.
+    from meshlab_spectral.meshlab import curvature
+
+    v, f = _shuffled_torus()
+    a, b = f[0, 0], f[0, 1]
+    v = np.vstack([v, v[a] + [0.0, 0.0, 0.5]])
+    f = np.vstack([f, [[a, b, v.shape[0] - 1]]])
+    whole = principal_curvatures(v, f)
+    monkeypatch.setattr(curvature, "PIECE_FACES", 200)
+    pieces = principal_curvatures(v, f)
+    assert np.array_equal(pieces[0], whole[0]) and np.array_equal(pieces[1], whole[1])

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 __all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids", "equal_rows",
-           "order_by_pairs"]
+           "order_by_pairs", "slab_ids"]
 
 #: Faces per block: 2^18 rows keep a (rows, 3, 3) float64 gather at 19 MB.
 ROWS_PER_BLOCK = 1 << 18
@@ -38,10 +38,11 @@ def compact_ids(ids: np.ndarray, n: int) -> np.ndarray:
 
     Returns
     -------
-    (k,) int64 array.
+    (k,) int array, :func:`index_dtype` of ``n`` (int32 below 2**31).
     """
     present = np.bincount(ids, minlength=n) > 0
-    rank = np.cumsum(present) - 1
+    rank: np.ndarray = np.cumsum(present, dtype=index_dtype(n))
+    rank -= 1
     return rank[ids]
 
 
@@ -174,3 +175,31 @@ def order_by_pairs(lo: np.ndarray, hi: np.ndarray, span: int) -> np.ndarray:
         start += count
     key &= np.uint64((1 << rbits) - 1)
     return key.view(np.int64)  # (the rows: below 2**63)
+
+
+def slab_ids(points: np.ndarray, n_slabs: int) -> np.ndarray:
+    """Cut space into ``n_slabs`` slabs across the bounding box's longest axis, each
+    holding about as many points, and give each point its slab.
+
+    Slabs of a surface touch only their neighbours (a face's corners lie in one slab
+    or in consecutive ones), so a piece of the surface per slab plus the faces that
+    cross into it is barely larger than the slab's share (1 % at 10M faces in 10
+    slabs), whatever order the points come in.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    n_slabs : int, at least 1.
+
+    Returns
+    -------
+    (n,) int16 array, slab ids 0..n_slabs-1 in increasing coordinate.
+    """
+    n = points.shape[0]
+    if n_slabs <= 1 or n == 0:
+        return np.zeros(n, np.int16)
+    axis = int(np.argmax(np.ptp(points, axis=0)))
+    coord = points[:, axis]
+    ranks = (np.arange(1, n_slabs) * n) // n_slabs
+    cuts = np.partition(coord, ranks)[ranks]
+    return np.searchsorted(cuts, coord, side="right").astype(np.int16)

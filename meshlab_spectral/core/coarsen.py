@@ -67,7 +67,7 @@ def row_argmax(a):
 def _row_argmax_of_entries(row, col, val, n):
     """:func:`row_argmax` of the matrix with entries ``(row, col, val)`` given in row
     order (a subset of a csr matrix's entries, in its order), without building it."""
-    best = np.full(n, -1, np.int64)
+    best = np.full(n, -1, col.dtype)
     if row.size == 0:
         return best
     start = np.ones(row.size, bool)
@@ -82,11 +82,22 @@ def _row_argmax_of_entries(row, col, val, n):
     return best
 
 
-def _best_of_rows(nodes, indptr, row, col, value, may_link, n):
+def _entry_rows(indptr, entries):
+    """The row of each entry in the slice ``entries`` of a csr pattern (the row array of
+    a block, made when it is read instead of kept for every entry: 4 bytes per entry)."""
+    e0, e1 = entries.start, entries.stop
+    r0 = int(np.searchsorted(indptr, e0, side="right")) - 1
+    r1 = int(np.searchsorted(indptr, e1, side="left"))
+    ends = np.minimum(indptr[r0 + 1:r1 + 1], e1)
+    starts = np.maximum(indptr[r0:r1], e0)
+    return np.repeat(np.arange(r0, r1, dtype=indptr.dtype), ends - starts)
+
+
+def _best_of_rows(nodes, indptr, col, value, may_link, n):
     """:func:`_row_argmax_of_entries` of the entries ``may_link`` allows in rows ``nodes``
-    (sorted) of a csr pattern (``indptr``, ``row``/``col`` per entry, ``value`` per
-    entry), a block of rows at a time: (n,) int64, -1 in the other rows."""
-    best = np.full(n, -1, np.int64)
+    (sorted) of a csr pattern (``indptr``, ``col`` per entry, ``value`` per entry), a
+    block of rows at a time: (n,) ``col``'s dtype, -1 in the other rows."""
+    best = np.full(n, -1, col.dtype)
     for s in range(0, nodes.size, ROWS_PER_BLOCK):
         sel = nodes[s:s + ROWS_PER_BLOCK]
         starts = indptr[sel]
@@ -94,19 +105,19 @@ def _best_of_rows(nodes, indptr, row, col, value, may_link, n):
         # The entries of the selected rows, in order: each row's run start..start+count.
         e = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
         local = np.repeat(np.arange(sel.size), counts)
-        keep = may_link(row[e], col[e])
+        keep = may_link(np.repeat(sel, counts), col[e])
         best[sel] = _row_argmax_of_entries(local[keep], col[e][keep], value[e][keep], sel.size)
     return best
 
 
-def _priorities(row, col, data, volume, salt):
+def _priorities(indptr, col, data, volume, salt):
     """Each entry's matching priority (:func:`heavy_edge_matching`), shape (nnz,)."""
 
     def priority(entries):
         # Per entry, in blocks (one entry per link, two per edge: on a 10M-face mesh
         # each full-size array is 240 MB); each entry's value is that of the plain
         # expression in the comments, computed by the same operations.
-        r, c, w = row[entries], col[entries], data[entries]
+        r, c, w = _entry_rows(indptr, entries), col[entries], data[entries]
         norm = volume[r]
         norm *= volume[c]
         np.sqrt(norm, out=norm)
@@ -133,7 +144,7 @@ def _priorities(row, col, data, volume, salt):
         norm += h / 1000003.0  # floor(log(max(norm, 1e-300)) / log(1.25)) + h / 1000003
         return norm
 
-    return by_rows(priority, row.size)
+    return by_rows(priority, col.size)
 
 
 def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, salt=0):
@@ -158,15 +169,14 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
 
     Returns
     -------
-    groups : (n,) int64 array, new node ids 0..m-1.
+    groups : (n,) int array (int32 below 2**31 nodes), new node ids 0..m-1.
     """
     csr = sp.csr_matrix(adjacency)
     n = csr.shape[0]
     indptr, col = csr.indptr, csr.indices
-    row = np.repeat(np.arange(n, dtype=col.dtype), np.diff(indptr))
     area = None if max_area is None else np.asarray(area)
 
-    norm = _priorities(row, col, csr.data, np.asarray(volume), salt)
+    norm = _priorities(indptr, col, csr.data, np.asarray(volume), salt)
 
     def best_neighbour(may_link, nodes=None):
         """Per node, the column of its highest-priority entry among those ``may_link``
@@ -175,20 +185,20 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
         over the nodes still free reads their entries only."""
         def block(rows):
             e0, e1 = int(indptr[rows.start]), int(indptr[rows.stop])
-            r, c = row[e0:e1], col[e0:e1]
+            r, c = _entry_rows(indptr, slice(e0, e1)), col[e0:e1]
             keep = may_link(r, c)
             return _row_argmax_of_entries(r[keep] - rows.start, c[keep], norm[e0:e1][keep],
                                           rows.stop - rows.start)
 
         if nodes is None:
             return by_rows(block, n)
-        return _best_of_rows(nodes, indptr, row, col, norm, may_link, n)
+        return _best_of_rows(nodes, indptr, col, norm, may_link, n)
 
     def fits(r, c, share=1.0):
         return np.ones(r.size, bool) if max_area is None else area[r] + share * area[c] <= max_area
 
-    idx = np.arange(n)
-    partner = np.full(n, -1, np.int64)
+    idx = np.arange(n, dtype=col.dtype)  # node ids in the index dtype (int32): 4 bytes less each
+    partner = np.full(n, -1, col.dtype)
     for k in range(passes):
         free = partner < 0
         # Only a free node's choice is read (and it points at a free node), so after
@@ -224,7 +234,10 @@ def aggregate_graph(a, groups, m):
     rows = np.repeat(g, np.diff(a.indptr))  # the group of each entry's row
     cols = g[a.indices]
     off = rows != cols  # weights inside a group leave the graph (zero diagonal)
-    c = sp.csr_matrix((a.data[off], (rows[off], cols[off])), shape=(m, m))
+    # Rebound, so that the full-size arrays are gone before the conversion.
+    rows, cols, data = rows[off], cols[off], a.data[off]
+    del off
+    c = sp.csr_matrix((data, (rows, cols)), shape=(m, m))
     c.eliminate_zeros()
     return c
 
@@ -260,9 +273,10 @@ def coarsen_graph(adjacency, volume, area, target, max_rounds=30, equal_area=Fal
     """
     if start is None:
         a = sp.csr_matrix(adjacency, dtype=np.float64)
-        groups = np.arange(a.shape[0], dtype=np.int64)
-        vol = np.asarray(volume, np.float64).copy()
-        ar = np.asarray(area, np.float64).copy()
+        # No copies: the rounds rebind these, never write into them.
+        groups = np.arange(a.shape[0], dtype=index_dtype(a.shape[0]))
+        vol = np.asarray(volume, np.float64)
+        ar = np.asarray(area, np.float64)
     else:
         a, groups, vol, ar = start.adjacency, start.groups, start.volume, start.area
     total = float(ar.sum()) if total_area is None else float(total_area)

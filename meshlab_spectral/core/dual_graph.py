@@ -41,10 +41,8 @@ class FaceAdjacency(ShortRepr):
         Face indices ``(f, g)``, ``f < g``, sharing a manifold edge.
     edges : (n_pairs, 2) int array (int32 below 2**31 vertices)
         The shared edge's vertex indices, ``edges[:, 0] < edges[:, 1]``.
-    n_boundary_edges : int
-        Edges used by one face.
-    nonmanifold_edges : (n, 2) int array
-        Edges used by three or more faces.
+    n_boundary_edges : int, the edges used by one face.
+    nonmanifold_edges : (n, 2) int array, the edges used by three or more faces.
     boundary_edges : (n_boundary_edges, 2) int array, the vertices of each boundary edge.
     boundary_faces : (n_boundary_edges,) int64 array, the face of each boundary edge.
     nonmanifold_faces : list of int64 arrays, the faces around each non-manifold edge.
@@ -426,7 +424,8 @@ def _nearest_in_reach(centers, comp, n_comp, faces, reach, dist, idx):
     idx[faces[hit]] = best_j[hit]
 
 
-def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, n_faces: int) -> sp.csr_matrix:
+def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, n_faces: int,
+                      dtype: type = np.float64) -> sp.csr_matrix:
     """Symmetric sparse similarity matrix A with zero diagonal.
 
     Parameters
@@ -434,10 +433,11 @@ def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, 
     adjacency : FaceAdjacency or FaceLinks
     weights : (n_pairs,) float array
     n_faces : int
+    dtype : the values' type (an integer type keeps integer weights exact in 4 bytes).
 
     Returns
     -------
-    scipy.sparse.csr_matrix, shape (n_faces, n_faces), float64 (weights of
+    scipy.sparse.csr_matrix, shape (n_faces, n_faces), of ``dtype`` (weights of
     repeated pairs add up).
     """
     p, q = adjacency.pairs[:, 0], adjacency.pairs[:, 1]
@@ -446,5 +446,5 @@ def similarity_matrix(adjacency: FaceAdjacency | FaceLinks, weights: ArrayLike, 
     index = np.int32 if max(2 * p.size, n_faces) < np.iinfo(np.int32).max else np.int64
     rows = np.concatenate([p, q], dtype=index)
     cols = np.concatenate([q, p], dtype=index)
-    data = np.concatenate([weights, weights], dtype=np.float64)
+    data: np.ndarray = np.concatenate([weights, weights], dtype=dtype)
     return sp.csr_matrix((data, (rows, cols)), shape=(n_faces, n_faces))

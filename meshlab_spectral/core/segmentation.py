@@ -23,7 +23,7 @@ from .repair import PreparedMesh, prepare_mesh
 from .reprs import ShortRepr
 from .geometry import mesh_geometry
 from .stages import (Postprocess, Stopwatch, check_request, cut_hierarchy, face_signals,
-                     similarity_graph)
+                     link_weights, similarity_graph)
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Labels, Progress
@@ -336,12 +336,18 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     watch.lap("graph")  # (links and dihedral angles: the graph's own inputs)
     sig = face_signals(v, f, adj, areas, unit, k1, k2, params, geometry.scale)
     watch.lap("shape_index")
-    graph = similarity_graph(v, f, areas, geometry, sig, params)
-    del geometry  # its per-link arrays live on in the graph's matrices
-    del v  # not read after the graph (24 bytes per vertex less while coarsening)
+    weights, lengths, cell, by_area = link_weights(v, f, areas, geometry, sig, params)
+    pairs = geometry.links.pairs
+    si, curvedness, flat, total_area = sig.shape_index, sig.curvedness, sig.flat, sig.total_area
+    # Gone before the graph's matrices are made (their peak is the run's at 10M faces):
+    # the links' lengths and angles, the vertices (24 bytes per vertex) and the signals'
+    # field maker, which holds them (and, once used, the normals and the Laplacian).
+    del geometry, v, sig
+    graph = similarity_graph(pairs, weights, lengths, areas, cell, by_area)
+    del weights, lengths, pairs
     watch.lap("graph")
     hier, base, base_area, groups, coarse = cut_hierarchy(
-        graph, areas, sig.total_area, n_segments, face_groups, params, seed, progress, watch)
+        graph, areas, total_area, n_segments, face_groups, params, seed, progress, watch)
     del graph  # its full-size lengths are not read again (the clean-up runs on ``base``)
     post = Postprocess(base, base_area, int(params["refine_rounds"]), 0.0,
                        enabled=bool(params["refine_rounds"]) or coarse is not None,
@@ -353,8 +359,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
         into["eigen"] = spent
         into["cuts"] = max(into["cuts"] - spent, 0.0)
     back = prep.partner  # per input face
-    return Segmentation(labels=labels, shape_index=sig.shape_index[back],
-                        curvedness=(sig.curvedness * unit)[back], flat=sig.flat[back],
+    return Segmentation(labels=labels, shape_index=si[back],
+                        curvedness=(curvedness * unit)[back], flat=flat[back],
                         hierarchy=hier, preset=preset, params=params, timings=watch.wall,
                         cpu_timings=watch.cpu, postprocess=post, notes=list(prep.notes))
 

@@ -5,7 +5,8 @@ groups checked against the working copy), :func:`.geometry.mesh_geometry` (its o
 module: the average radius, links and dihedral angles, which no curvature enters),
 :func:`face_signals` (shape index,
 curvedness and flatness per face, from the input's curvatures or the surface's
-at a fixed scale), :func:`similarity_graph` (the dual graph's weights and volumes),
+at a fixed scale), :func:`link_weights` (each link's weight and length) and
+:func:`similarity_graph` (the dual graph's matrices and volumes),
 :func:`cut_hierarchy` (coarsening, then the recursive cuts), :class:`Postprocess`
 (the boundary clean-up of every level read off).
 """
@@ -24,13 +25,15 @@ from . import shape_index as shp
 from . import surface_scale as ss
 from . import weights as wt
 from .coarsen import aggregate_graph, coarsen_graph
+from .chunks import index_dtype
 from ..errors import ParameterError
 from .hierarchy import canonical_labels
 from .recursive import recursive_bisection
 from .refine import merge_fragments, refine_boundaries
 from .reprs import ShortRepr
 
-__all__ = ["check_request", "FaceSignals", "face_signals", "similarity_graph", "SimilarityGraph",
+__all__ = ["check_request", "FaceSignals", "face_signals", "link_weights", "similarity_graph",
+           "SimilarityGraph",
            "cut_hierarchy", "Postprocess", "Stopwatch"]
 
 
@@ -178,10 +181,10 @@ class SimilarityGraph(ShortRepr):
     by_area: bool
 
 
-def similarity_graph(v, f, areas, geometry, signals, params):
-    """The dual graph's weights, link lengths and volumes (:class:`SimilarityGraph`) on the
-    links of ``geometry`` (:class:`.geometry.MeshGeometry`)."""
-    n_faces = f.shape[0]
+def link_weights(v, f, areas, geometry, signals, params):
+    """Per link of ``geometry`` (:class:`.geometry.MeshGeometry`): the similarity weight
+    and the plain length, both in the weights' length unit, and what the graph's volumes
+    need: ``(weights, lengths, cell, by_area)`` (:func:`similarity_graph`)."""
     si, scale, field_at, total_area = (signals.shape_index, signals.scale, signals.field_at,
                                        signals.total_area)
 
@@ -215,17 +218,34 @@ def similarity_graph(v, f, areas, geometry, signals, params):
                         strength=strength, theta=geometry.theta,
                         bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
                               if params["bend_scale"] else None))
-    a = dg.similarity_matrix(links, w, n_faces)
     # The plain length of every link, in the weights' unit: each split's cut
     # length and crease strength (the mean similarity factor along the cut).
-    plain = dg.similarity_matrix(links, np.maximum(links.lengths / length_unit, 1e-300),
-                                 n_faces)
-    if np.array_equal(plain.indptr, a.indptr) and np.array_equal(plain.indices, a.indices):
-        # The same links, so the same pattern: one copy of the index arrays for both
-        # matrices (16 of their 40 bytes per face; nothing writes into either's).
-        plain = sp.csr_matrix((plain.data, a.indices, a.indptr), shape=a.shape, copy=False)
+    return w, np.maximum(links.lengths / length_unit, 1e-300), cell, by_area
+
+
+def similarity_graph(pairs, weights, lengths, areas, cell, by_area):
+    """The weighted dual graph (:class:`SimilarityGraph`) on the links ``pairs`` ((n_links,
+    2) face ids) from :func:`link_weights`' arrays and values; ``areas``: (n_faces,)."""
+    links = dg.FaceLinks(pairs=pairs, lengths=None, kind=None)
+    a, plain = _same_pattern(links, [weights, lengths], areas.shape[0])
     volume = 3 * areas / cell if by_area else None  # None: the weighted degree
     return SimilarityGraph(adjacency=a, lengths=plain, volume=volume, cell=cell, by_area=by_area)
+
+
+def _same_pattern(links, weights, n_faces):
+    """:func:`.dual_graph.similarity_matrix` of each weight array, sharing one pair of
+    index arrays: one conversion to sparse rows whose entries carry their link's number,
+    read back as where each array's weights go. A conversion per array held its own
+    row, column and value triples beside the first matrix (at 10M faces the run's peak,
+    about 0.9 GB above what the graph keeps)."""
+    n_links = links.pairs.shape[0]
+    pattern = dg.similarity_matrix(links, np.arange(n_links), n_faces, dtype=index_dtype(n_links))
+    if pattern.nnz < 2 * n_links:  # a repeated pair: its sums made as before
+        return [dg.similarity_matrix(links, x, n_faces) for x in weights]
+    link, indices, indptr, shape = pattern.data, pattern.indices, pattern.indptr, pattern.shape
+    del pattern
+    return [sp.csr_matrix((np.asarray(x, dtype=np.float64)[link], indices, indptr),
+                          shape=shape, copy=False) for x in weights]
 
 
 def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, seed, progress,

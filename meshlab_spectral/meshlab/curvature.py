@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core.chunks import compact_ids
+from ..core.chunks import compact_ids, slab_ids
 from ..errors import MeshError
 from .curvature_methods import (CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD,
                                 resolve_curvature_method)
@@ -34,6 +34,11 @@ ISOLATED_METHODS = ("Quadric Fitting", "Scale Dependent Quadric Fitting")
 #: faces (a 4-face tetrahedron made it loop forever, an 8-face octahedron abort,
 #: alone or beside a larger mesh); smaller ones get zero curvature.
 SDQF_MIN_COMPONENT_FACES = 50
+
+#: Above this many faces the discrete curvature is computed a piece of about this many
+#: faces at a time (:func:`_discrete_in_pieces`): pymeshlab's copy of a 10M-face mesh
+#: is 1.5 GB, a piece's a tenth of it.
+PIECE_FACES = 1_000_000
 
 
 def _curvature_copy(vertices, faces):
@@ -111,20 +116,28 @@ def principal_curvatures(vertices: ArrayLike, faces: ArrayLike,
     if isolate is None:
         isolate = method in ISOLATED_METHODS
     run = (lambda a: _isolated(a, method, name)) if isolate else (lambda a: _filter_values(*a))
-    try:
-        ka, kb, mv = run(args)
-    except MeshError as exc:
-        if repair or "manifold" not in str(exc):
-            raise
-        # Non-manifold vertices (faces meeting at a point only) are refused too:
-        # compute on a copy split there.
-        repair = True
-        args = args[:4] + (True, name)
-        ka, kb, mv = run(args)
-    scaled = cv * scale  # again, now that the filter is done (not kept alive through it)
-    if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, scaled)):
-        # Vertices were renumbered (repair, or a filter's clean-up): map by position.
-        ka, kb = _map_by_position(scaled, mv, ka, kb, name)
+    pieces = None
+    if method == "Discrete" and not repair and not isolate and cf.shape[0] > PIECE_FACES:
+        pieces = _discrete_in_pieces(cv, scale, cf, name)
+    if pieces is not None:
+        ka, kb = pieces
+        mv = None
+    else:
+        try:
+            ka, kb, mv = run(args)
+        except MeshError as exc:
+            if repair or "manifold" not in str(exc):
+                raise
+            # Non-manifold vertices (faces meeting at a point only) are refused too:
+            # compute on a copy split there.
+            repair = True
+            args = args[:4] + (True, name)
+            ka, kb, mv = run(args)
+    if mv is not None:
+        scaled = cv * scale  # again, now that the filter is done (not kept alive through it)
+        if mv.shape[0] != cv.shape[0] or (not repair and not np.array_equal(mv, scaled)):
+            # Vertices were renumbered (repair, or a filter's clean-up): map by position.
+            ka, kb = _map_by_position(scaled, mv, ka, kb, name)
     k1 = np.zeros(v.shape[0])
     k2 = np.zeros(v.shape[0])
     k1[used] = np.maximum(ka, kb) * scale
@@ -134,6 +147,46 @@ def principal_curvatures(vertices: ArrayLike, faces: ArrayLike,
         k1[bad] = 0.0
         k2[bad] = 0.0
     return k1, k2
+
+
+def _discrete_in_pieces(cv, scale, cf, name):
+    """The discrete filter's values on slabs of the mesh, one at a time: ``(ka, kb)`` in
+    ``cv``'s order as :func:`_filter_values` gives them, or None when a piece is refused
+    or renumbered (then the whole mesh goes through the filter as before).
+
+    Meyer et al.'s mean and Gaussian curvature of a vertex read only the faces around
+    it, and the filter visits faces in their order: a piece holding every face that
+    touches its slab's vertices, in the mesh's order, gives those vertices the whole
+    mesh's values bit for bit, and pymeshlab holds a tenth of the mesh at a time
+    instead of all of it (1.5 GB at 10M faces). Vertices in the faces that cross into
+    the piece are read from their own slab's piece. A non-manifold edge, which the filter
+    refuses, is whole in the piece of either end, so a mesh refused whole is refused
+    in pieces too.
+    """
+    n_pieces = -(-cf.shape[0] // PIECE_FACES)
+    slab = slab_ids(cv, n_pieces)
+    corner_slabs = slab[cf]
+    lo, hi = corner_slabs.min(axis=1), corner_slabs.max(axis=1)
+    del corner_slabs
+    ka = np.zeros(cv.shape[0])
+    kb = np.zeros(cv.shape[0])
+    local = np.empty(cv.shape[0], np.int32)
+    for piece in range(n_pieces):
+        # Slabs are consecutive along one axis: a face touching this slab has it
+        # between its lowest and highest corner slab.
+        pf = cf[(lo <= piece) & (hi >= piece)]
+        pv = np.flatnonzero(np.bincount(pf.ravel(), minlength=cv.shape[0]))
+        local[pv] = np.arange(pv.size, dtype=np.int32)
+        try:
+            a, b, mv = _filter_values(cv[pv], scale, local[pf], "Discrete", False, name)
+        except MeshError:
+            return None
+        if mv.shape[0] != pv.size or not np.array_equal(mv, cv[pv] * scale):
+            return None
+        own = slab[pv] == piece
+        ka[pv[own]] = a[own]
+        kb[pv[own]] = b[own]
+    return ka, kb
 
 
 def _without_small_components(faces, min_faces, name):
