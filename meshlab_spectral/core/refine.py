@@ -28,7 +28,10 @@ def label_affinity(adjacency, labels, n_labels):
     ``adjacency`` is (n_rows, n_faces): the whole matrix, or some of its rows.
     """
     n = labels.size
-    onehot = sp.csr_matrix((np.ones(n), (np.arange(n), labels)), shape=(n, n_labels))
+    # Built as rows of one entry each (the matrix a (row, label) conversion makes, without
+    # its int64 triples: on 2.4M faces 115 MB of temporaries).
+    rows = np.arange(n + 1, dtype=np.int32)
+    onehot = sp.csr_matrix((np.ones(n), np.asarray(labels, np.int32), rows), shape=(n, n_labels))
     return (sp.csr_matrix(adjacency) @ onehot).tocsr()
 
 
@@ -58,13 +61,17 @@ def refine_boundaries(adjacency, labels, rounds=3):
         return lab
     a = sp.csr_matrix(adjacency)
     n = lab.size
-    coo_a = a.tocoo()
+    # Each entry's row and column (the matrix's own column array, no copy of its values)
+    # and the labels in 4 bytes: the per-entry gathers below are the stage's peak.
+    row, col = np.repeat(np.arange(n, dtype=a.indices.dtype), np.diff(a.indptr)), a.indices
     for _ in range(int(rounds)):
         # Only a face with a neighbour in another segment can move: the affinities of
         # those rows alone (row slices of A, so each sum is taken in the same order as
         # over the whole matrix) give the same moves at the cost of the boundary.
+        lab_small = lab.astype(np.int32)
         on_boundary = np.zeros(n, bool)
-        on_boundary[coo_a.row[lab[coo_a.row] != lab[coo_a.col]]] = True
+        on_boundary[row[lab_small[row] != lab_small[col]]] = True
+        del lab_small
         boundary = np.flatnonzero(on_boundary)
         if boundary.size == 0:
             break
@@ -88,8 +95,10 @@ def refine_boundaries(adjacency, labels, rounds=3):
         # Independent set: no two adjacent faces move in one pass.
         priority = np.full(n, -np.inf)
         priority[cand_rows] = gain
-        both = np.isfinite(priority[coo_a.row]) & np.isfinite(priority[coo_a.col])
-        r, c = coo_a.row[both], coo_a.col[both]
+        moving = np.zeros(n, bool)
+        moving[cand_rows] = True  # (where the priority is finite)
+        both = moving[row] & moving[col]
+        r, c = row[both], col[both]
         beaten = (priority[c] > priority[r]) | ((priority[c] == priority[r]) & (c < r))
         waits = np.zeros(n, bool)
         waits[r[beaten]] = True
@@ -127,10 +136,15 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
     lab = np.asarray(labels, np.int64).copy()
     area = np.asarray(area, np.float64)
     total = area.sum()
-    # The graph's entries once, for every pass: each link's two ends and weight.
-    coo = a.tocoo()
-    upper = coo.row < coo.col
-    row_up, col_up = coo.row[upper], coo.col[upper]
+    # Each link once (its two ends), for every pass; the entries' rows are made again
+    # where a pass needs them, so they are not held while the pieces are found.
+    def entry_rows():
+        return np.repeat(np.arange(a.shape[0], dtype=a.indices.dtype), np.diff(a.indptr))
+
+    row, col = entry_rows(), a.indices
+    upper = row < col
+    row_up, col_up = row[upper], col[upper]
+    del upper, row
     # Terminates: every pass moves at least one small piece into the label of
     # an adjacent piece, so the number of pieces drops by one or more (at most
     # n passes; chains of small pieces may need that many, hence no cap).
@@ -138,8 +152,10 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
         # Pieces = connected components of the graph restricted to same-label
         # links: each link once, no weights (components depend on the structure
         # only, and number each piece by its lowest face either way).
-        keep = lab[row_up] == lab[col_up]
-        g = sp.csr_matrix((np.ones(int(keep.sum()), np.int8), (row_up[keep], col_up[keep])),
+        lab_small = lab.astype(np.int32)  # (per-link gathers in 4 bytes)
+        keep = lab_small[row_up] == lab_small[col_up]
+        # float64 values: what connected_components would convert them to.
+        g = sp.csr_matrix((np.ones(int(keep.sum())), (row_up[keep], col_up[keep])),
                           shape=a.shape)
         del keep
         n_pieces, piece = connected_components(g, directed=False)
@@ -157,9 +173,11 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
             break
         # Weight between pieces; a small piece goes to its strongest neighbour
         # piece (the smallest pieces first, one batch per pass).
-        across = lab[coo.row] != lab[coo.col]
-        pw = sp.csr_matrix((coo.data[across], (piece[coo.row[across]], piece[coo.col[across]])),
+        row = entry_rows()
+        across = lab_small[row] != lab_small[col]
+        pw = sp.csr_matrix((a.data[across], (piece[row[across]], piece[col[across]])),
                            shape=(n_pieces, n_pieces))
+        del row, across
         has_nb = np.diff(pw.indptr) > 0
         cand = np.flatnonzero(small & has_nb)
         if cand.size == 0:
