@@ -86,8 +86,11 @@ def _entry_rows(indptr, entries):
     """The row of each entry in the slice ``entries`` of a csr pattern (the row array of
     a block, made when it is read instead of kept for every entry: 4 bytes per entry)."""
     e0, e1 = entries.start, entries.stop
-    r0 = int(np.searchsorted(indptr, e0, side="right")) - 1
-    r1 = int(np.searchsorted(indptr, e1, side="left"))
+    # The bounds in indptr's own type: with a Python int numpy compares in int64 and
+    # converts the whole of indptr first, at every block (10M faces: +2 s a round).
+    bounds = np.array([e0, e1], dtype=indptr.dtype)
+    r0 = int(np.searchsorted(indptr, bounds[0], side="right")) - 1
+    r1 = int(np.searchsorted(indptr, bounds[1], side="left"))
     ends = np.minimum(indptr[r0 + 1:r1 + 1], e1)
     starts = np.maximum(indptr[r0:r1], e0)
     return np.repeat(np.arange(r0, r1, dtype=indptr.dtype), ends - starts)
