@@ -148,3 +148,19 @@ def test_a_mesh_refused_in_pieces_goes_through_the_whole_mesh_repair(monkeypatch
     monkeypatch.setattr(curvature, "PIECE_FACES", 200)
     pieces = principal_curvatures(v, f)
     assert np.array_equal(pieces[0], whole[0]) and np.array_equal(pieces[1], whole[1])
+
+
+def test_a_slab_without_vertices_is_skipped(monkeypatch):
+    # Vertices sharing one coordinate can leave a slab empty: its piece has no faces
+    # (pymeshlab refuses an empty mesh), and the others still give the whole mesh's values.
+    from meshlab_spectral.core import chunks
+    from meshlab_spectral.meshlab import curvature
+
+    v, f = _shuffled_torus()
+    whole = principal_curvatures(v, f)
+    real = chunks.slab_ids
+    # Three pieces (1600 faces, 600 a piece), the vertices in the first two slabs only.
+    monkeypatch.setattr(curvature, "slab_ids", lambda p, n: (real(p, n) >= 1).astype(np.int16))
+    monkeypatch.setattr(curvature, "PIECE_FACES", 600)
+    pieces = principal_curvatures(v, f)
+    assert np.array_equal(pieces[0], whole[0]) and np.array_equal(pieces[1], whole[1])

@@ -175,6 +175,10 @@ def _discrete_in_pieces(cv, scale, cf, name):
         # Slabs are consecutive along one axis: a face touching this slab has it
         # between its lowest and highest corner slab.
         pf = cf[(lo <= piece) & (hi >= piece)]
+        if pf.shape[0] == 0:
+            # A slab without vertices (many share one coordinate, so the slab before it
+            # took them all): nothing to compute, and pymeshlab refuses an empty mesh.
+            continue
         pv = np.flatnonzero(np.bincount(pf.ravel(), minlength=cv.shape[0]))
         local[pv] = np.arange(pv.size, dtype=np.int32)
         try:
