@@ -320,7 +320,7 @@ def test_refine_boundaries_moves_exactly_the_faces_the_rule_says(seed):
 
 
 def test_entry_rows_of_any_slice_are_the_full_row_array_sliced():
-    from meshlab_spectral.core.coarsen import _entry_rows
+    from meshlab_spectral.core.chunks import entry_rows
 
     rng = np.random.default_rng(8)
     counts = rng.integers(0, 4, size=40)  # empty rows included
@@ -329,4 +329,5 @@ def test_entry_rows_of_any_slice_are_the_full_row_array_sliced():
     full = np.repeat(np.arange(40), counts)
     for e0, e1 in [(0, full.size), (0, 0), (full.size, full.size), (3, 4)] + [
             tuple(sorted(rng.integers(0, full.size + 1, size=2))) for _ in range(50)]:
-        assert np.array_equal(_entry_rows(indptr, slice(e0, e1)), full[e0:e1])
+        assert np.array_equal(entry_rows(indptr, slice(e0, e1)), full[e0:e1])
+    assert np.array_equal(entry_rows(indptr), full)

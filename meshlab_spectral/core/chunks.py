@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 __all__ = ["ROWS_PER_BLOCK", "by_rows", "index_dtype", "compact_ids", "equal_rows",
-           "order_by_pairs", "slab_ids"]
+           "entry_rows", "order_by_pairs", "slab_ids"]
 
 #: Faces per block: 2^18 rows keep a (rows, 3, 3) float64 gather at 19 MB.
 ROWS_PER_BLOCK = 1 << 18
@@ -203,3 +203,29 @@ def slab_ids(points: np.ndarray, n_slabs: int) -> np.ndarray:
     ranks = (np.arange(1, n_slabs) * n) // n_slabs
     cuts = np.partition(coord, ranks)[ranks]
     return np.searchsorted(cuts, coord, side="right").astype(np.int16)
+
+
+def entry_rows(indptr: np.ndarray, entries: slice | None = None) -> np.ndarray:
+    """The row of each entry of a csr pattern, in ``indptr``'s dtype: the whole row array
+    (``np.repeat(np.arange(n), np.diff(indptr))``), or that of the slice ``entries`` made
+    without the rest (a block's rows when it is read, instead of 4 bytes held per entry).
+
+    Parameters
+    ----------
+    indptr : (n_rows + 1,) int array
+    entries : slice of entry positions (step 1), optional; default all.
+
+    Returns
+    -------
+    (n_entries,) int array.
+    """
+    e0 = 0 if entries is None else entries.start
+    e1 = int(indptr[-1]) if entries is None else entries.stop
+    # The bounds in indptr's own type: with a Python int numpy compares in int64 and
+    # converts the whole of indptr first, at every call (10M faces: 13 ms a call).
+    bounds = np.array([e0, e1], dtype=indptr.dtype)
+    r0 = int(np.searchsorted(indptr, bounds[0], side="right")) - 1
+    r1 = int(np.searchsorted(indptr, bounds[1], side="left"))
+    ends = np.minimum(indptr[r0 + 1:r1 + 1], e1)
+    starts = np.maximum(indptr[r0:r1], e0)
+    return np.repeat(np.arange(r0, r1, dtype=indptr.dtype), ends - starts)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from .chunks import ROWS_PER_BLOCK, by_rows, compact_ids, index_dtype
+from .chunks import ROWS_PER_BLOCK, by_rows, compact_ids, entry_rows, index_dtype
 from .reprs import ShortRepr
 
 __all__ = ["Coarsening", "aggregate_graph", "coarsen_graph", "heavy_edge_matching", "row_argmax"]
@@ -54,7 +54,7 @@ def row_argmax(a):
     if rows.size == 0:
         return best
     rowmax = np.maximum.reduceat(a.data, a.indptr[rows])
-    row_of = np.repeat(np.arange(n), counts)
+    row_of = entry_rows(a.indptr)
     full = np.full(n, -np.inf)
     full[rows] = rowmax
     hits = np.flatnonzero(a.data == full[row_of])
@@ -82,20 +82,6 @@ def _row_argmax_of_entries(row, col, val, n):
     return best
 
 
-def _entry_rows(indptr, entries):
-    """The row of each entry in the slice ``entries`` of a csr pattern (the row array of
-    a block, made when it is read instead of kept for every entry: 4 bytes per entry)."""
-    e0, e1 = entries.start, entries.stop
-    # The bounds in indptr's own type: with a Python int numpy compares in int64 and
-    # converts the whole of indptr first, at every block (10M faces: +2 s a round).
-    bounds = np.array([e0, e1], dtype=indptr.dtype)
-    r0 = int(np.searchsorted(indptr, bounds[0], side="right")) - 1
-    r1 = int(np.searchsorted(indptr, bounds[1], side="left"))
-    ends = np.minimum(indptr[r0 + 1:r1 + 1], e1)
-    starts = np.maximum(indptr[r0:r1], e0)
-    return np.repeat(np.arange(r0, r1, dtype=indptr.dtype), ends - starts)
-
-
 def _best_of_rows(nodes, indptr, col, value, may_link, n):
     """:func:`_row_argmax_of_entries` of the entries ``may_link`` allows in rows ``nodes``
     (sorted) of a csr pattern (``indptr``, ``col`` per entry, ``value`` per entry), a
@@ -120,7 +106,7 @@ def _priorities(indptr, col, data, volume, salt):
         # Per entry, in blocks (one entry per link, two per edge: on a 10M-face mesh
         # each full-size array is 240 MB); each entry's value is that of the plain
         # expression in the comments, computed by the same operations.
-        r, c, w = _entry_rows(indptr, entries), col[entries], data[entries]
+        r, c, w = entry_rows(indptr, entries), col[entries], data[entries]
         norm = volume[r]
         norm *= volume[c]
         np.sqrt(norm, out=norm)
@@ -188,7 +174,7 @@ def heavy_edge_matching(adjacency, volume, passes=5, area=None, max_area=None, s
         over the nodes still free reads their entries only."""
         def block(rows):
             e0, e1 = int(indptr[rows.start]), int(indptr[rows.stop])
-            r, c = _entry_rows(indptr, slice(e0, e1)), col[e0:e1]
+            r, c = entry_rows(indptr, slice(e0, e1)), col[e0:e1]
             keep = may_link(r, c)
             return _row_argmax_of_entries(r[keep] - rows.start, c[keep], norm[e0:e1][keep],
                                           rows.stop - rows.start)

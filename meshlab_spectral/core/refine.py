@@ -16,6 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from .chunks import entry_rows
 from .coarsen import row_argmax
 from .hierarchy import canonical_labels
 
@@ -63,7 +64,7 @@ def refine_boundaries(adjacency, labels, rounds=3):
     n = lab.size
     # Each entry's row and column (the matrix's own column array, no copy of its values)
     # and the labels in 4 bytes: the per-entry gathers below are the stage's peak.
-    row, col = np.repeat(np.arange(n, dtype=a.indices.dtype), np.diff(a.indptr)), a.indices
+    row, col = entry_rows(a.indptr), a.indices
     for _ in range(int(rounds)):
         # Only a face with a neighbour in another segment can move: the affinities of
         # those rows alone (row slices of A, so each sum is taken in the same order as
@@ -138,10 +139,7 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
     total = area.sum()
     # Each link once (its two ends), for every pass; the entries' rows are made again
     # where a pass needs them, so they are not held while the pieces are found.
-    def entry_rows():
-        return np.repeat(np.arange(a.shape[0], dtype=a.indices.dtype), np.diff(a.indptr))
-
-    row, col = entry_rows(), a.indices
+    row, col = entry_rows(a.indptr), a.indices
     upper = row < col
     row_up, col_up = row[upper], col[upper]
     del upper, row
@@ -173,7 +171,7 @@ def merge_fragments(adjacency, labels, area, min_fraction=0.0):
             break
         # Weight between pieces; a small piece goes to its strongest neighbour
         # piece (the smallest pieces first, one batch per pass).
-        row = entry_rows()
+        row = entry_rows(a.indptr)
         across = lab_small[row] != lab_small[col]
         pw = sp.csr_matrix((a.data[across], (piece[row[across]], piece[col[across]])),
                            shape=(n_pieces, n_pieces))
