@@ -181,11 +181,12 @@ def _discrete_in_pieces(cv, scale, cf, name):
             continue
         pv = np.flatnonzero(np.bincount(pf.ravel(), minlength=cv.shape[0]))
         local[pv] = np.arange(pv.size, dtype=np.int32)
+        piece_vertices = cv[pv]
         try:
-            a, b, mv = _filter_values(cv[pv], scale, local[pf], "Discrete", False, name)
+            a, b, mv = _filter_values(piece_vertices, scale, local[pf], "Discrete", False, name)
         except MeshError:
             return None
-        if mv.shape[0] != pv.size or not np.array_equal(mv, cv[pv] * scale):
+        if mv.shape[0] != pv.size or not np.array_equal(mv, piece_vertices * scale):
             return None
         own = slab[pv] == piece
         ka[pv[own]] = a[own]
