@@ -141,6 +141,33 @@ def test_a_coarsening_continued_from_shared_rounds_is_the_one_call_coarsening(eq
     assert rand_index_error(other.groups, one.groups) > 0
 
 
+def test_the_consensus_coarsenings_and_their_maps_of_the_shared_nodes():
+    # _coarsenings continues the shared rounds from the shared nodes themselves: each
+    # run must still be the one-call coarsening with its salt (groups bit for bit), its
+    # map of the shared nodes composed with the shared map must be its groups, and the
+    # medoid's comparison on the shared nodes (their areas summed) must be the one on
+    # every fine node.
+    from meshlab_spectral.core.stages import _coarsenings, area_rand_error
+    v, f, a = sphere_graph()
+    vol = np.asarray(a.sum(axis=1)).ravel()
+    area = np.random.default_rng(3).uniform(0.5, 1.5, len(f))
+    runs, on_shared = _coarsenings(a, vol, area, 60, True, 3)
+    shared = coarsen_graph(a, vol, area, target=60, equal_area=True, stop=480)
+    maps, shared_area = on_shared
+    assert np.allclose(shared_area, np.bincount(shared.groups, weights=area))
+    for salt, (run, local) in enumerate(zip(runs, maps)):
+        alone = coarsen_graph(None, None, None, 60, equal_area=True, salt=salt, start=shared,
+                              total_area=float(area.sum()))
+        assert np.array_equal(run.groups, alone.groups)
+        assert (run.adjacency != alone.adjacency).nnz == 0
+        assert np.array_equal(local[shared.groups], run.groups)
+    lab = [np.arange(c.adjacency.shape[0]) % 4 for c in runs]
+    fine = area_rand_error(lab[0][runs[0].groups], lab[1][runs[1].groups], area)
+    assert fine > 0.01
+    assert area_rand_error(lab[0][maps[0]], lab[1][maps[1]], shared_area) == pytest.approx(fine)
+    assert _coarsenings(a, vol, area, 60, True, 1)[1] is None
+
+
 def test_area_rand_error_by_hand():
     from meshlab_spectral.core.stages import area_rand_error
     # Areas 1, 1, 2 (fractions 1/4, 1/4, 1/2); a = {0,1}{2}, b = {0}{1,2}.

@@ -24,7 +24,7 @@ from . import dual_graph as dg
 from . import shape_index as shp
 from . import surface_scale as ss
 from . import weights as wt
-from .coarsen import aggregate_graph, coarsen_graph
+from .coarsen import Coarsening, aggregate_graph, coarsen_graph
 from .chunks import index_dtype
 from ..errors import ParameterError
 from .hierarchy import canonical_labels
@@ -316,7 +316,8 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
         equal_area = by_area or params["coarsen_by"] == "area"
         runs = int(params["consensus"]) if params["one_hierarchy"] else 1
-        coarsenings = _coarsenings(base, vol, base_area, int(params["coarsen"]), equal_area, runs)
+        coarsenings, on_shared = _coarsenings(base, vol, base_area, int(params["coarsen"]),
+                                              equal_area, runs)
 
         def on(c, count, probe=False):
             # A probe records no cut lengths (they change no label; aggregating the
@@ -338,8 +339,11 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
                 except ParameterError:  # fewer parts possible: what the automatic run makes
                     return on(c, None, probe=True)
 
-            coarse = coarsenings[_medoid([probe(c) for c in coarsenings],
-                                         [c.groups for c in coarsenings], base_area)]
+            # Compared on the shared rounds' nodes (24k at most, not every face): the
+            # coarsenings differ only above them.
+            shared_maps, shared_area = on_shared
+            coarse = coarsenings[_medoid([probe(c) for c in coarsenings], shared_maps,
+                                         shared_area)]
         hier = on(coarse, n_segments)
     else:
         watch.lap("coarsen")
@@ -354,13 +358,28 @@ def _coarsenings(base, volume, area, target, equal_area, runs):
     """``runs`` coarsenings of ``base`` to ``target`` aggregates: the plain one (salt 0,
     what one run gives) and ``runs - 1`` with other tie-breaks of the matching. The
     rounds down to 8 x ``target`` nodes are shared (they are most of the time, and the
-    last rounds decide where the aggregate boundaries fall)."""
+    last rounds decide where the aggregate boundaries fall).
+
+    Returns the coarsenings (each ``groups`` maps ``base``'s nodes) and, with
+    ``runs > 1``, the shared rounds' result: each coarsening's aggregate of a shared
+    node, (runs, n_shared), and the shared nodes' areas, for comparing the
+    coarsenings on the shared nodes instead of every base node (the medoid); else None.
+    """
     if runs == 1:
-        return [coarsen_graph(base, volume, area, target, equal_area=equal_area)]
+        return [coarsen_graph(base, volume, area, target, equal_area=equal_area)], None
     total = float(np.asarray(area, np.float64).sum())
     shared = coarsen_graph(base, volume, area, target, equal_area=equal_area, stop=8 * target)
-    return [coarsen_graph(None, None, None, target, equal_area=equal_area, salt=salt,
-                          start=shared, total_area=total) for salt in range(runs)]
+    n_shared = shared.adjacency.shape[0]
+    # Go on from the shared nodes themselves: each run's map of them is its own groups,
+    # and composed with the shared map it is exactly what one call makes (g[groups]).
+    start = Coarsening(groups=np.arange(n_shared, dtype=index_dtype(n_shared)),
+                       adjacency=shared.adjacency, volume=shared.volume, area=shared.area)
+    runs_on_shared = [coarsen_graph(None, None, None, target, equal_area=equal_area,
+                                    salt=salt, start=start, total_area=total)
+                      for salt in range(runs)]
+    coarsenings = [Coarsening(groups=c.groups[shared.groups], adjacency=c.adjacency,
+                              volume=c.volume, area=c.area) for c in runs_on_shared]
+    return coarsenings, ([c.groups for c in runs_on_shared], shared.area)
 
 
 def area_rand_error(a, b, weight):
