@@ -396,6 +396,8 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
     -------
     (n_vertices, k) float64 array, the smoothed density per vertex.
     """
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
     v = np.asarray(vertices, np.float64)
     q = np.asarray(q, np.float64)
     mass = np.asarray(mass, np.float64)
@@ -417,7 +419,13 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
     system = (sp.diags(np.where(cell_mass > 0, cell_mass, 1.0)) + t * coarse_lap).tocsr()
     qc = np.stack([np.bincount(cells, weights=q[:, k], minlength=m)
                    for k in range(q.shape[1])], axis=1)
-    xc = _jacobi_cg(system, qc)
+    # The cells renumbered along the surface (reverse Cuthill-McKee) for the solve: the
+    # matrix products then read neighbouring cells from nearby memory (2.4M faces, the
+    # bend field's 474k cells: 6.8 -> 4.3 s; the grid's components come numbered in
+    # vertex order, which subdivision and scans scatter).
+    along = reverse_cuthill_mckee(system, symmetric_mode=True)
+    xc = np.empty_like(qc)
+    xc[along] = _jacobi_cg(system[along][:, along], qc[along])
     near = (conduct + sp.identity(m, format="csr")).tocsr()
     near.sort_indices()
 
