@@ -5,55 +5,18 @@ import pytest
 import scipy.sparse as sp
 
 from meshlab_spectral.testing import synthetic
-from meshlab_spectral.core import surface_scale as ss
+from meshlab_spectral.testing.synthetic import midpoint_subdivide
+from meshlab_spectral.core import heat
 from meshlab_spectral.core.coarsen import coarsen_graph
 from meshlab_spectral.core.dual_graph import dihedral_angles, face_adjacency
 from meshlab_spectral.core.shape_index import face_areas, shape_index
-from meshlab_spectral.core.surface_scale import (cotangent_laplacian, edge_curvature_tensors,
-                                                 surface_curvature, vertex_areas)
+from meshlab_spectral.core.heat import cotangent_laplacian, vertex_areas
+from meshlab_spectral.core.surface_scale import edge_curvature_tensors, surface_curvature
 
 
 def _field(v, f, radius):
     adj = face_adjacency(f)
     return surface_curvature(v, f, adj.edges, dihedral_angles(v, f, adj), radius), adj
-
-
-def midpoint_subdivide(v, f, selected=None):
-    """Split the selected faces 1-to-4 at their edge midpoints (the surface is unchanged);
-    their unselected neighbours are split 1-to-2 per split edge so the mesh stays conforming.
-    Returns the new vertices, faces and each new face's parent face."""
-    f = np.asarray(f)
-    sel = np.ones(len(f), bool) if selected is None else np.asarray(selected, bool)
-    split_edges = {}
-    verts = [p for p in np.asarray(v, float)]
-
-    def mid(a, b):
-        key = (min(a, b), max(a, b))
-        if key not in split_edges:
-            split_edges[key] = len(verts)
-            verts.append(0.5 * (verts[a] + verts[b]))
-        return split_edges[key]
-
-    for i in np.flatnonzero(sel):
-        a, b, c = f[i]
-        mid(a, b), mid(b, c), mid(c, a)
-    faces, parent = [], []
-    for i, (a, b, c) in enumerate(f):
-        m = [split_edges.get((min(x, y), max(x, y))) for x, y in ((a, b), (b, c), (c, a))]
-        if all(x is not None for x in m):
-            ab, bc, ca = m
-            new = [(a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca)]
-        elif any(x is not None for x in m):
-            # One split edge (neighbour of the selection): two triangles.
-            j = [x is not None for x in m].index(True)
-            p, q, r = [(a, b, c), (b, c, a), (c, a, b)][j]
-            new = [(p, m[j], r), (m[j], q, r)]
-            assert sum(x is not None for x in m) == 1, "test helper: neighbours with 2 split edges"
-        else:
-            new = [(a, b, c)]
-        faces += new
-        parent += [i] * len(new)
-    return np.array(verts), np.array(faces, np.int64), np.array(parent)
 
 
 def test_sphere_curvature_is_one_over_radius():
@@ -204,7 +167,7 @@ def test_the_heat_step_on_cells_matches_the_analytic_torus():
     # A fine torus (cells of a quarter radius hold several vertices each): the same
     # analytic bounds as the exact solve's, and close to the exact solve itself.
     v, f, ang = synthetic.torus(3.0, 1.0, 288, 144)
-    _, n_cells = ss._cells(v, f, 0.125)
+    _, n_cells = heat._cells(v, f, 0.125)
     assert len(v) >= 4 * n_cells
     ka, kb = synthetic.torus_curvatures(ang)
     cells = _field_on_cells(v, f, 0.5)
@@ -225,8 +188,8 @@ def test_the_heat_step_on_cells_matches_the_analytic_torus():
     q = edge_curvature_tensors(v, adj.edges, dihedral_angles(v, f, adj), len(v))
     mass = vertex_areas(v, f)
     lap = cotangent_laplacian(v, f)
-    x_cells = ss.coarse_heat_step(v, f, lap, q, mass, 0.5 * 0.5 ** 2, 0.125)
-    x_none = ss.coarse_heat_step(v, f, lap, q, mass, 0.0, 0.125)
+    x_cells = heat.coarse_heat_step(v, f, lap, q, mass, 0.5 * 0.5 ** 2, 0.125)
+    x_none = heat.coarse_heat_step(v, f, lap, q, mass, 0.0, 0.125)
     rms = np.sqrt(((x_cells - exact.vertex_tensor) ** 2).sum(axis=1).mean())
     rms_none = np.sqrt(((x_none - exact.vertex_tensor) ** 2).sum(axis=1).mean())
     assert rms < 0.5 * rms_none
@@ -268,9 +231,9 @@ def test_the_cells_conjugate_gradients_reach_their_tolerance_or_say_so():
     system = (sp.identity(n * n) + 8.0 * lap).tocsr()
     rhs = np.random.default_rng(3).normal(size=(n * n, 6))
     exact = spsolve(system.tocsc(), rhs)
-    x = ss._jacobi_cg(system, rhs)
+    x = heat._jacobi_cg(system, rhs)
     assert x.dtype == np.float64
     err = np.abs(x - exact).max(axis=0) / np.abs(exact).max(axis=0)
     assert err.max() < 1e-4
     with pytest.raises(RuntimeError, match="did not converge in 3 steps"):
-        ss._jacobi_cg(system, rhs, max_iter=3)
+        heat._jacobi_cg(system, rhs, max_iter=3)

@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import dual_graph as dg
+from . import heat
 from . import shape_index as shp
 from . import surface_scale as ss
 from . import weights as wt
@@ -143,7 +144,7 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
         if theta_edges is None:
             normals = dg.face_normals(v, f)
             theta_edges = dg.dihedral_angles(v, f, adj, normals=normals)
-            lap = ss.cotangent_laplacian(v, f)  # one operator for every field
+            lap = heat.cotangent_laplacian(v, f)  # one operator for every field
         angles = np.minimum(theta_edges, 0.0) if concave else theta_edges
         return ss.surface_curvature(v, f, adj.edges, angles, fraction * np.sqrt(total_area),
                                     areas=areas, laplacian=lap, normals=normals)
@@ -329,21 +330,7 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
                            faces, count, report=not probe)
 
         watch.lap("coarsen")
-        coarse = coarsenings[0]
-        if runs > 1:
-            # Every coarsening's first 8 levels, whatever the count asked (the choice must
-            # not depend on it: -k K stays level K of the automatic run).
-            def probe(c):
-                try:
-                    return on(c, _CONSENSUS_LEVELS, probe=True)
-                except ParameterError:  # fewer parts possible: what the automatic run makes
-                    return on(c, None, probe=True)
-
-            # Compared on the shared rounds' nodes (24k at most, not every face): the
-            # coarsenings differ only above them.
-            shared_maps, shared_area = on_shared
-            coarse = coarsenings[_medoid([probe(c) for c in coarsenings], shared_maps,
-                                         shared_area)]
+        coarse = coarsenings[0] if runs == 1 else _consensus(coarsenings, on_shared, on)
         hier = on(coarse, n_segments)
     else:
         watch.lap("coarsen")
@@ -380,6 +367,23 @@ def _coarsenings(base, volume, area, target, equal_area, runs):
     coarsenings = [Coarsening(groups=c.groups[shared.groups], adjacency=c.adjacency,
                               volume=c.volume, area=c.area) for c in runs_on_shared]
     return coarsenings, ([c.groups for c in runs_on_shared], shared.area)
+
+
+def _consensus(coarsenings, on_shared, on):
+    """The coarsening whose hierarchy the others agree with most (:func:`_medoid`), from
+    every coarsening's first 8 levels, whatever the count asked (the choice must not
+    depend on it: -k K stays level K of the automatic run). ``on_shared``: the second
+    value of :func:`_coarsenings`; ``on(coarsening, count, probe)``: its hierarchy."""
+    def probe(c):
+        try:
+            return on(c, _CONSENSUS_LEVELS, probe=True)
+        except ParameterError:  # fewer parts possible: what the automatic run makes
+            return on(c, None, probe=True)
+
+    # Compared on the shared rounds' nodes (24k at most, not every face): the
+    # coarsenings differ only above them.
+    shared_maps, shared_area = on_shared
+    return coarsenings[_medoid([probe(c) for c in coarsenings], shared_maps, shared_area)]
 
 
 def area_rand_error(a, b, weight):

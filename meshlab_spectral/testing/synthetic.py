@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["revolution_mesh", "uv_sphere", "torus", "torus_curvatures", "sphere_chain",
+           "midpoint_subdivide",
            "saddle_patch", "box"]
 
 
@@ -183,3 +184,42 @@ def box(size=(1.0, 1.0, 1.0), n=8):
     key = np.round(np.concatenate(verts) * 2 * n).astype(np.int64)  # grid coordinates
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     return v[first], inverse.ravel()[np.concatenate(faces)].astype(np.int64)
+
+
+def midpoint_subdivide(v, f, selected=None):
+    """Split the selected faces 1-to-4 at their edge midpoints (the surface is unchanged);
+    their unselected neighbours are split 1-to-2 per split edge so the mesh stays conforming.
+    Returns the new vertices, faces and each new face's parent face."""
+    f = np.asarray(f)
+    sel = np.ones(len(f), bool) if selected is None else np.asarray(selected, bool)
+    split_edges = {}
+    verts = [p for p in np.asarray(v, float)]
+
+    def mid(a, b):
+        key = (min(a, b), max(a, b))
+        if key not in split_edges:
+            split_edges[key] = len(verts)
+            verts.append(0.5 * (verts[a] + verts[b]))
+        return split_edges[key]
+
+    rows = [tuple(int(x) for x in row) for row in f]
+    for i in np.flatnonzero(sel).tolist():
+        a, b, c = rows[i]
+        mid(a, b), mid(b, c), mid(c, a)
+    faces, parent = [], []
+    for i, (a, b, c) in enumerate(rows):
+        m = [split_edges.get((min(x, y), max(x, y))) for x, y in ((a, b), (b, c), (c, a))]
+        if all(x is not None for x in m):
+            ab, bc, ca = m
+            new = [(a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca)]
+        elif any(x is not None for x in m):
+            # One split edge (neighbour of the selection): two triangles.
+            j = [x is not None for x in m].index(True)
+            p, q, r = [(a, b, c), (b, c, a), (c, a, b)][j]
+            new = [(p, m[j], r), (m[j], q, r)]
+            assert sum(x is not None for x in m) == 1, "test helper: neighbours with 2 split edges"
+        else:
+            new = [(a, b, c)]
+        faces += new
+        parent += [i] * len(new)
+    return np.array(verts), np.array(faces, np.int64), np.array(parent)
