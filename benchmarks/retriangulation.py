@@ -69,8 +69,12 @@ def segment_model(folder, mid, k, preset, options, auto):
     else:
         from meshlab_spectral.meshlab.curvature import principal_curvatures
         k1, k2 = principal_curvatures(v, f)
+    diameters = None
+    if params["thickness"]:
+        from meshlab_spectral.meshlab.curvature import shape_diameter
+        diameters = shape_diameter(v, f)
     t = time.perf_counter()
-    seg = segment(v, f, k1, k2, None if auto else k, preset, **options)
+    seg = segment(v, f, k1, k2, None if auto else k, preset, diameters=diameters, **options)
     seconds = time.perf_counter() - t
     refs = sorted(glob.glob(os.path.join(folder, "seg", "Benchmark", mid, "*.seg")))
     ri = float(np.mean([rand_index_error(seg.labels, np.loadtxt(r, dtype=np.int64))

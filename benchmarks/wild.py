@@ -26,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from meshlab_spectral.cli import _option_arg  # noqa: E402
 from meshlab_spectral.meshlab.filter import apply, palette  # noqa: E402
 from meshlab_spectral.meshlab.io import load_mesh_file  # noqa: E402
 from meshlab_spectral.views.render import render_views, up_axis_for  # noqa: E402
@@ -64,7 +65,10 @@ def main():
     p.add_argument("--out", required=True)
     p.add_argument("--preset", help="run every mesh with this preset only (default: the "
                    "default preset, and cad on the fandisk and the cow)")
+    p.add_argument("-o", "--option", action="append", type=_option_arg, default=[],
+                   help="NAME=VALUE, an option of every run (e.g. -o thickness=6)")
     a = p.parse_args()
+    options = dict(a.option)
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)
     rows = []
@@ -74,12 +78,13 @@ def main():
             lm = load_mesh_file(path)
             t0 = time.perf_counter()
             res = apply(lm.meshset, n_segments=k, preset=preset, name=os.path.basename(path),
-                        face_groups=lm.face_of_triangle)
+                        face_groups=lm.face_of_triangle, **options)
             seconds = time.perf_counter() - t0
             seg = res.segmentation
             m = lm.meshset.current_mesh()
             picture = f"{stem}_{tag}.png"
-            title = (f"{stem}: {seg.n_segments} parts ({preset}, "
+            title = (f"{stem}: {seg.n_segments} parts ({preset}"
+                     + "".join(f", {n}={v}" for n, v in options.items()) + ", "
                      f"{'automatic' if k is None else f'k={k}'})")
             render_views(m.vertex_matrix(), m.face_matrix(), palette(seg.n_segments)[seg.labels],
                          os.path.join(out, picture), size=3.0, title=title,

@@ -20,6 +20,8 @@ __all__ = ["PRESETS", "DEFAULT_PRESET", "resolve_options", "OPTION_DOCS"]
 #: Every option, its meaning, for --help and error messages.
 OPTION_DOCS = {
     "curvature_scale": "measure the curvature of the surface averaged over this radius, as a fraction of sqrt(surface area), from the edges' dihedral angles (0 = the input's per-vertex curvatures, the paper)",
+    "thickness": "strength of the thickness factor: a link's weight times exp(-thickness x the change of the log shape diameter over thickness_scale), so a part whose thickness differs from its neighbour's (a leg, an arm) has a boundary where no crease marks it (0 = off; needs per-vertex shape diameters: pymeshlab's filter computes them in segment_meshset)",
+    "thickness_scale": "the radius, as a fraction of sqrt(surface area), over which the log shape diameter is averaged for the thickness factor",
     "bend_scale": "concavity reads the more concave of the edge's dihedral angle and the concave bend of the surface across the edge over this radius (fraction of sqrt(area)), so a crease spread over many small edges counts as one sharp edge (0 = the edge's angle alone)",
     "flat_threshold": "a face is flat (no shape index) when curvedness * average radius < this",
     "band": "hyperbolic shape-index band (lo, hi]",
@@ -63,6 +65,8 @@ _PRESETS = {
     "paper": dict(
         curvature_scale=0.0,
         bend_scale=0.0,
+        thickness=0.0,
+        thickness_scale=0.02,
         flat_threshold=0.05,
         band=(0.25, 0.5),
         band_rule="both",
@@ -283,6 +287,8 @@ def _band(value):
 _CHECKS = {
     "curvature_scale": _number(0, 1),
     "bend_scale": _number(0, 1),
+    "thickness": _number(0, 100),
+    "thickness_scale": _number(0, 1, lo_open=True),
     "flat_threshold": _number(0),
     "band": _band,
     "band_rule": _choice("both", "either", "mean", "none"),

@@ -22,6 +22,7 @@ from .hierarchy import Hierarchy
 from .repair import PreparedMesh, prepare_mesh
 from .reprs import ShortRepr
 from .geometry import mesh_geometry
+from .weights import thickness_factor
 from .stages import (Postprocess, Stopwatch, check_request, cut_hierarchy, face_signals,
                      link_weights, similarity_graph)
 
@@ -182,7 +183,8 @@ def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
             n_segments: int | None = None, preset: str = DEFAULT_PRESET, *, seed: int = 0,
             name: str = "input", progress: Progress | None = None,
             prepared: PreparedMesh | None = None, face_groups: ArrayLike | None = None,
-            threads: int | None = 1, repair: bool = True, **options) -> Segmentation:
+            threads: int | None = 1, repair: bool = True, diameters: ArrayLike | None = None,
+            **options) -> Segmentation:
     """Segment a triangle mesh into parts by recursive spectral Cheeger cuts.
 
     Ordinary defects (duplicate vertices, unwelded seams, zero-area and
@@ -223,6 +225,11 @@ def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
     repair : bool
         False refuses a mesh with defects (a MeshError listing them) instead
         of handling them.
+    diameters : (n_vertices,) float array, optional
+        The shape diameter per input vertex (length; pymeshlab's
+        ``compute_scalar_by_shape_diameter_function_per_vertex``,
+        :func:`meshlab_spectral.meshlab.curvature.shape_diameter`), read by the
+        ``thickness`` option (required when it is on).
     **options
         Overrides of the preset's values (see ``OPTION_DOCS``).
 
@@ -260,24 +267,28 @@ def segment(vertices: ArrayLike, faces: ArrayLike, k1: ArrayLike, k2: ArrayLike,
         prepared = prepare_mesh(vertices, faces, name, checksum=False)
     elif not prepared.matches(vertices, faces):
         raise ParameterError(f"mesh {name}: prepared= was made from other arrays")
+    nv = np.asarray(vertices).shape[0]
     k1 = np.asarray(k1, np.float64)
     k2 = np.asarray(k2, np.float64)
-    nv = np.asarray(vertices).shape[0]
     if k1.shape != (nv,) or k2.shape != (nv,):
         raise ParameterError(f"mesh {name}: curvature arrays must have shape ({nv},), "
                              f"got {k1.shape} and {k2.shape}")
     k1w, k2w = prepared.working_curvatures(k1, k2)
+    if diameters is not None:
+        diameters = prepared.working_values(_per_vertex(diameters, nv, "diameters", name))
     return segment_prepared(prepared, k1w, k2w, n_segments, preset, seed=seed, name=name,
                             progress=progress, face_groups=face_groups, threads=threads,
-                            repair=repair, **params)
+                            repair=repair, diameters=diameters, **params)
 
 
 def segment_prepared(prepared: PreparedMesh, k1: ArrayLike, k2: ArrayLike,
                      n_segments: int | None = None, preset: str = DEFAULT_PRESET, *,
                      seed: int = 0, name: str = "input", progress: Progress | None = None,
                      face_groups: ArrayLike | None = None, threads: int | None = 1,
-                     repair: bool = True, **options) -> Segmentation:
-    """:func:`segment` on a working copy, with curvatures per *working* vertex.
+                     repair: bool = True, diameters: ArrayLike | None = None,
+                     **options) -> Segmentation:
+    """:func:`segment` on a working copy, with curvatures (and ``diameters``) per
+    *working* vertex.
 
     The host layer computes curvatures on ``prepared.vertices`` and
     ``prepared.faces`` directly (pymeshlab needs the repaired copy anyway)
@@ -288,11 +299,29 @@ def segment_prepared(prepared: PreparedMesh, k1: ArrayLike, k2: ArrayLike,
     if not repair and prepared.has_defects:
         raise MeshError(f"mesh {name}: " + "; ".join(prepared.notes)
                         + " (repair=False / --strict refuses such meshes)")
-    args = (prepared, k1, k2, n_segments, preset, params, seed, name, progress, face_groups)
+    working_diameters = None
+    if params["thickness"]:
+        if diameters is None:
+            raise ParameterError(f"mesh {name}: the thickness option needs the shape diameter "
+                                 "per vertex (diameters=...; segment_meshset and the command "
+                                 "line compute it with pymeshlab)")
+        working_diameters = _per_vertex(diameters, prepared.vertices.shape[0], "diameters",
+                                        name)
+    args = (prepared, k1, k2, n_segments, preset, params, seed, name, progress, face_groups,
+            working_diameters)
     if threads is None:
         return _segment(*args)
     with blas_threads(int(threads)):
         return _segment(*args)
+
+
+def _per_vertex(values, n, what, name):
+    """``values`` as an (n,) float64 array, or a ParameterError naming ``what``."""
+    values = np.asarray(values, np.float64)
+    if values.shape != (n,):
+        raise ParameterError(f"mesh {name}: the {what} array must have shape ({n},), "
+                             f"got {values.shape}")
+    return values
 
 
 _LIMIT_LOCK = threading.Lock()
@@ -324,7 +353,8 @@ def blas_threads(n: int) -> Iterator[None]:
                 _LIMIT["limiter"] = None
 
 
-def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, face_groups):
+def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, face_groups,
+             diameters):
     watch = Stopwatch()
     f, adj, areas, unit = prep.faces, prep.adjacency, prep.areas, prep.scale
     # Work on the mesh scaled by a power of two (exact; see unit_scale): lengths
@@ -338,6 +368,11 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     watch.lap("shape_index")
     weights, lengths, cell, by_area = link_weights(v, f, areas, geometry, sig, params)
     pairs = geometry.links.pairs
+    if diameters is not None:
+        # (The shape diameter in the input's units: only changes of its log are read.)
+        weights = weights * thickness_factor(
+            v, f, pairs, diameters, params["thickness_scale"] * np.sqrt(sig.total_area),
+            params["thickness"], areas=areas)
     si, curvedness, flat, total_area = sig.shape_index, sig.curvedness, sig.flat, sig.total_area
     # Gone before the graph's matrices are made (their peak is the run's at 10M faces):
     # the links' lengths and angles, the vertices (24 bytes per vertex) and the signals'

@@ -10,7 +10,8 @@ are never in the band.
 ``edge_weights`` generalises it for the other presets: the shape-index factor
 times an optional concavity factor from the dihedral angle, an optional
 shared-edge-length factor (so the cut cost approaches a boundary length) and
-sharp CAD creases.
+sharp CAD creases. ``thickness_factor`` lowers the weight where the
+surface's thickness changes (a leg leaving a body).
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ if TYPE_CHECKING:
 
 from .dual_graph import EDGE, FaceLinks, HYPERBOLIC_BAND, SPECK, dihedral_angles, manifold_links
 
-__all__ = ["in_band", "paper_weights", "band_strength", "edge_weights", "sharp_creases"]
+__all__ = ["in_band", "paper_weights", "band_strength", "edge_weights", "sharp_creases",
+           "thickness_factor"]
 
 
 def in_band(si: ArrayLike, band: tuple[float, float] = HYPERBOLIC_BAND) -> NDArray[np.bool_]:
@@ -95,6 +97,59 @@ def band_strength(curvedness, pairs, scale, ramp):
     lo, hi = ramp
     c = np.sqrt(curvedness[pairs[:, 0]] * curvedness[pairs[:, 1]]) * scale
     return np.clip((c - lo) / (hi - lo), 0.0, 1.0)
+
+
+def thickness_factor(vertices, faces, pairs, thickness, radius, strength, areas=None,
+                     laplacian=None):
+    """How little the surface's thickness changes across each link: a factor in (0, 1].
+
+    Where a leg, an arm or a handle leaves a body the surface's thickness (its shape
+    diameter, the length of rays cast inwards) changes by a large factor over a short
+    distance, whether or not a crease marks the place; along a part it stays about the
+    same. The log of the thickness is averaged over ``radius`` (one heat step,
+    :func:`.heat.heat_step`), so the measure is the surface's at a fixed scale, not the
+    triangles'; a link's factor is ``exp(-strength * g)`` with ``g`` the change of that
+    field across the link per unit distance times ``radius`` (dimensionless: the change
+    over a radius, e.g. 0.7 where a leg 6x thinner than its body leaves it over 2.5
+    radii). Floored at 1e-3 so that no link is cut off.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array
+    pairs : (n_links, 2) int array of face pairs.
+    thickness : (n_vertices,) float array, the shape diameter (length); values that
+        are not finite or not positive (rays that found no opposite side) and values
+        below 5 % of the median are read as 5 % of the median.
+    radius : float > 0, the averaging radius (length).
+    strength : float >= 0; 0 gives 1 everywhere.
+    areas : (n_faces,) float array, optional.
+    laplacian : sparse, optional, the mesh's :func:`.heat.cotangent_laplacian`.
+
+    Returns
+    -------
+    (n_links,) float64 array.
+    """
+    from .heat import heat_step, vertex_areas
+
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    if strength == 0 or pairs.shape[0] == 0:
+        return np.ones(pairs.shape[0])
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    s = np.asarray(thickness, np.float64)
+    ok = np.isfinite(s) & (s > 0)
+    floor = 0.05 * float(np.median(s[ok])) if ok.any() else 1.0
+    log_s = np.log(np.maximum(np.where(ok, s, floor), floor))
+    mass = vertex_areas(v, f, areas)
+    field = heat_step(v, f, (mass * log_s)[:, None], radius, areas=areas,
+                      laplacian=laplacian)[:, 0]
+    per_face = field[f].mean(axis=1)
+    centre = v[f].mean(axis=1)
+    i, j = pairs[:, 0], pairs[:, 1]
+    gap = np.linalg.norm(centre[i] - centre[j], axis=1)
+    change = np.abs(per_face[i] - per_face[j]) / np.maximum(gap, 1e-12 * radius) * radius
+    return np.maximum(np.exp(-float(strength) * change), 1e-3)
 
 
 def edge_weights(vertices, faces, adjacency, si, *, si_rule="both", band=HYPERBOLIC_BAND,

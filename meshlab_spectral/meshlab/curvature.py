@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from .._types import ArrayLike, Floats
 
 __all__ = ["CURVATURE_METHODS", "DEFAULT_CURVATURE_METHOD", "ISOLATED_METHODS", "principal_curvatures",
-           "resolve_curvature_method"]
+           "resolve_curvature_method", "shape_diameter"]
 
 #: Methods that can end the whole process inside pymeshlab: "Quadric
 #: Fitting" aborts with a double free on PSB models 302 and 327, and "Scale
@@ -224,10 +224,10 @@ def _isolated(args, method, name):
                     f"method {DEFAULT_CURVATURE_METHOD!r} does not have this problem")
 
 
-def _filter_values(cv, scale, cf, method, repair, name):
-    """Run the pymeshlab filter on a compact copy, its vertices times ``scale``: (ka, kb,
-    vertex matrix it ended with)."""
-    from .io import _exceptions, _pymeshlab
+def _filter_meshset(cv, scale, cf, repair):
+    """A MeshSet holding the compact copy, its vertices times ``scale``; with ``repair``
+    split at non-manifold edges and vertices (the filters refuse those)."""
+    from .io import _pymeshlab
 
     pm = _pymeshlab()
     ms = pm.MeshSet()
@@ -247,6 +247,15 @@ def _filter_values(cv, scale, cf, method, repair, name):
         _, rv, rf = _curvature_copy(rm.vertex_matrix(), rm.face_matrix())
         ms = pm.MeshSet()
         ms.add_mesh(pm.Mesh(vertex_matrix=rv, face_matrix=rf))
+    return ms
+
+
+def _filter_values(cv, scale, cf, method, repair, name):
+    """Run the pymeshlab filter on a compact copy, its vertices times ``scale``: (ka, kb,
+    vertex matrix it ended with)."""
+    from .io import _exceptions
+
+    ms = _filter_meshset(cv, scale, cf, repair)
     try:
         if method == "Discrete":
             ms.compute_scalar_by_discrete_curvature_per_vertex(curvaturetype="Mean Curvature")
@@ -282,3 +291,72 @@ def _map_by_position(target, source, ka, kb, name):
                         "cannot map curvatures back")
     idx = order[pos]
     return np.where(hit, ka[idx], 0.0), np.where(hit, kb[idx], 0.0)
+
+
+#: Above this many faces the shape diameter is measured on a vertex-clustered copy
+#: (cells of a quarter of the averaging radius) and read at each vertex from the
+#: copy's nearest vertex: the rays cost grows with the vertices (2.4M faces: about
+#: 40 s on the mesh, 4 s through a 50k-face copy), while the factor reads the
+#: diameter averaged over the radius only. Every development model is below it.
+SDF_EXACT_MAX_FACES = 200_000
+
+
+def shape_diameter(vertices: ArrayLike, faces: ArrayLike, name: str = "input",
+                   repair: bool = False, rays: int = 64, cell: float | None = None,
+                   exact_max: int = SDF_EXACT_MAX_FACES) -> Floats:
+    """Per-vertex shape diameter (the thickness of the solid under the surface) from
+    pymeshlab's ``compute_scalar_by_shape_diameter_function_per_vertex`` (rays in a
+    cone around the inward normal), on a private copy as :func:`principal_curvatures`.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array, consistently oriented.
+    name : str, for messages.
+    repair : bool, on a copy split at non-manifold edges and vertices (done anyway
+        when pymeshlab refuses the mesh as non-manifold).
+    rays : int, rays per vertex.
+    cell : float, optional, the clustering cell (mesh units) of the copy measured
+        instead above ``exact_max`` faces; None: always the mesh itself.
+    exact_max : int
+
+    Returns
+    -------
+    (n_vertices,) float64 array (length); NaN where no ray found the other side and
+    on unreferenced vertices.
+    """
+    from ..core.mesh_checks import check_arrays
+    from .io import _exceptions
+
+    v, f = check_arrays(vertices, faces, name)
+    used, cv, cf = _curvature_copy(v, f)
+    scale = _unit_scale(cv)
+    proxy = cell is not None and cf.shape[0] > exact_max
+    side = float(cell) * scale if cell is not None else 0.0
+    for attempt in (repair, True):
+        try:
+            ms = _filter_meshset(cv, scale, cf, attempt)
+            if proxy:
+                from .io import _pymeshlab
+
+                ms.meshing_decimation_clustering(
+                    threshold=_pymeshlab().PureValue(side))
+            ms.compute_scalar_by_shape_diameter_function_per_vertex(rays=int(rays))
+            break
+        except _exceptions() as exc:
+            msg = str(exc).strip().replace("\n", " ")
+            if attempt or "manifold" not in msg:
+                raise MeshError(f"mesh {name}: pymeshlab shape diameter filter failed: "
+                                f"{msg}") from None
+    m = ms.current_mesh()
+    values, mv = m.vertex_scalar_array().copy(), m.vertex_matrix()
+    scaled = cv * scale
+    if proxy:
+        from scipy.spatial import cKDTree
+
+        values = values[cKDTree(mv).query(scaled)[1]]
+    elif mv.shape[0] != cv.shape[0] or not np.array_equal(mv, scaled):
+        values = _map_by_position(scaled, mv, values, values, name)[0]
+    out = np.full(v.shape[0], np.nan)
+    out[used] = values / scale
+    return out

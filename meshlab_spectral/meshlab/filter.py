@@ -29,7 +29,7 @@ from ..core.repair import prepare_mesh
 from ..core.segmentation import Segmentation, segment_prepared
 from ..errors import MeshError, ParameterError
 from .curvature import (CURVATURE_METHODS, DEFAULT_CURVATURE_METHOD, principal_curvatures,
-                        resolve_curvature_method)
+                        resolve_curvature_method, shape_diameter)
 from .io import _exceptions, _pymeshlab, load_meshset, mesh_arrays, save_meshset
 from ..core.reprs import ShortRepr
 
@@ -149,10 +149,11 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     t_chk, c_chk = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
     k1, k2, filtered = _pymeshlab_curvatures(prep, preset, options, curvature_method, name)
+    diameters = _pymeshlab_diameters(prep, resolve_options(preset, options), name)
     t_curv, c_curv = time.perf_counter() - t, time.process_time() - c
     seg = segment_prepared(prep, k1, k2, n_segments=n_segments, preset=preset, seed=seed,
                            name=name, progress=progress, face_groups=face_groups,
-                           threads=threads, **options)
+                           threads=threads, diameters=diameters, **options)
     if prep.n_nonmanifold_edges and filtered:
         seg.notes.append("pymeshlab's curvature is computed on a copy split at the "
                          "non-manifold edges")
@@ -163,6 +164,17 @@ def segment_meshset(source: pymeshlab.MeshSet | pymeshlab.Mesh | PathLike,
     seg.timings["checks"] += t_chk
     seg.cpu_timings["checks"] += c_chk
     return seg
+
+
+def _pymeshlab_diameters(prep, params, name):
+    """pymeshlab's shape diameter per working vertex when the ``thickness`` option is
+    on, else None; a big mesh's on a clustered copy, cells of a quarter of the radius."""
+    if not params["thickness"]:
+        return None
+    assert prep.areas is not None  # (prepare_mesh always sets them, of the vertices x scale)
+    radius = params["thickness_scale"] * np.sqrt(float(prep.areas.sum())) / prep.scale
+    return shape_diameter(prep.vertices, prep.faces, name,
+                          repair=prep.n_nonmanifold_edges > 0, cell=0.25 * radius)
 
 
 def _pymeshlab_curvatures(prep, preset, options, curvature_method, name):
