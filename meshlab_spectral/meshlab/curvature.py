@@ -295,9 +295,10 @@ def _map_by_position(target, source, ka, kb, name):
 
 #: Above this many faces the shape diameter is measured on a vertex-clustered copy
 #: (cells of a quarter of the averaging radius) and read at each vertex from the
-#: copy's nearest vertex: the rays cost grows with the vertices (2.4M faces: about
-#: 40 s on the mesh, 4 s through a 50k-face copy), while the factor reads the
-#: diameter averaged over the radius only. Every development model is below it.
+#: copy's nearest vertex: the rays cost grows with the vertices (2.4M faces: 48 s on
+#: the mesh, 9 s through the copy, the diameters within 2.4 % (median),
+#: benchmarks/shape_diameter_speed.py), while the factor reads the diameter averaged
+#: over the radius only. Every development model is below it.
 SDF_EXACT_MAX_FACES = 200_000
 
 
