@@ -254,8 +254,8 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
                    for k in range(q.shape[1])], axis=1)
     # The cells renumbered along the surface (reverse Cuthill-McKee) for the solve: the
     # matrix products then read neighbouring cells from nearby memory (2.4M faces, the
-    # bend field's 474k cells: 6.8 -> 4.3 s; the grid's components come numbered in
-    # vertex order, which subdivision and scans scatter).
+    # bend field's 474k cells: 4.6 -> 3.9 s, 6.8 -> 4.3 s on a busy machine; the grid's
+    # components come numbered in vertex order, which subdivision and scans scatter).
     along = reverse_cuthill_mckee(system, symmetric_mode=True)
     xc = np.empty_like(qc)
     xc[along] = _jacobi_cg(system[along][:, along], qc[along])
