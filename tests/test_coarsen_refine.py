@@ -142,16 +142,16 @@ def test_a_coarsening_continued_from_shared_rounds_is_the_one_call_coarsening(eq
 
 
 def test_the_consensus_coarsenings_and_their_maps_of_the_shared_nodes():
-    # _coarsenings continues the shared rounds from the shared nodes themselves: each
+    # coarsenings() continues the shared rounds from the shared nodes themselves: each
     # run must still be the one-call coarsening with its salt (groups bit for bit), its
     # map of the shared nodes composed with the shared map must be its groups, and the
     # medoid's comparison on the shared nodes (their areas summed) must be the one on
     # every fine node.
-    from meshlab_spectral.core.stages import _coarsenings, area_rand_error
+    from meshlab_spectral.core.consensus import area_rand_error, coarsenings
     v, f, a = sphere_graph()
     vol = np.asarray(a.sum(axis=1)).ravel()
     area = np.random.default_rng(3).uniform(0.5, 1.5, len(f))
-    runs, on_shared = _coarsenings(a, vol, area, 60, True, 3)
+    runs, on_shared = coarsenings(a, vol, area, 60, True, 3)
     shared = coarsen_graph(a, vol, area, target=60, equal_area=True, stop=480)
     maps, shared_area = on_shared
     assert np.allclose(shared_area, np.bincount(shared.groups, weights=area))
@@ -165,11 +165,11 @@ def test_the_consensus_coarsenings_and_their_maps_of_the_shared_nodes():
     fine = area_rand_error(lab[0][runs[0].groups], lab[1][runs[1].groups], area)
     assert fine > 0.01
     assert area_rand_error(lab[0][maps[0]], lab[1][maps[1]], shared_area) == pytest.approx(fine)
-    assert _coarsenings(a, vol, area, 60, True, 1)[1] is None
+    assert coarsenings(a, vol, area, 60, True, 1)[1] is None
 
 
 def test_area_rand_error_by_hand():
-    from meshlab_spectral.core.stages import area_rand_error
+    from meshlab_spectral.core.consensus import area_rand_error
     # Areas 1, 1, 2 (fractions 1/4, 1/4, 1/2); a = {0,1}{2}, b = {0}{1,2}.
     # Together in a only: (0,1) drawn in either order, 2 * 1/4 * 1/4 = 1/8; together in b
     # only: (1,2), 2 * 1/4 * 1/2 = 1/4; total 3/8.
@@ -179,7 +179,7 @@ def test_area_rand_error_by_hand():
 
 
 def test_medoid_is_the_hierarchy_the_others_agree_with():
-    from meshlab_spectral.core.stages import _medoid
+    from meshlab_spectral.core.consensus import medoid
 
     class Levels:  # a hierarchy's labels(k): the first k-1 "cuts" of a label array
         def __init__(self, lab):
@@ -191,7 +191,7 @@ def test_medoid_is_the_hierarchy_the_others_agree_with():
     near = [0, 0, 1, 1, 2, 2]
     hs = [Levels([0, 1, 1, 2, 2, 2]), Levels(near), Levels([0, 0, 1, 1, 1, 2]), Levels(near)]
     maps = [np.arange(6)] * 4
-    assert _medoid(hs, maps, np.ones(6)) == 1  # the first of the two that agree
+    assert medoid(hs, maps, np.ones(6)) == 1  # the first of the two that agree
 
 
 def _cut(a, lab):

@@ -22,7 +22,6 @@ from .hierarchy import Hierarchy
 from .repair import PreparedMesh, prepare_mesh
 from .reprs import ShortRepr
 from .geometry import mesh_geometry
-from .weights import thickness_factor
 from .stages import (Postprocess, Stopwatch, check_request, cut_hierarchy, face_signals,
                      link_weights, similarity_graph)
 
@@ -366,13 +365,9 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     watch.lap("graph")  # (links and dihedral angles: the graph's own inputs)
     sig = face_signals(v, f, adj, areas, unit, k1, k2, params, geometry.scale)
     watch.lap("shape_index")
-    weights, lengths, cell, by_area = link_weights(v, f, areas, geometry, sig, params)
+    weights, lengths, cell, by_area = link_weights(v, f, areas, geometry, sig, params,
+                                                   diameters)
     pairs = geometry.links.pairs
-    if diameters is not None:
-        # (The shape diameter in the input's units: only changes of its log are read.)
-        weights = weights * thickness_factor(
-            v, f, pairs, diameters, params["thickness_scale"] * np.sqrt(sig.total_area),
-            params["thickness"], areas=areas)
     si, curvedness, flat, total_area = sig.shape_index, sig.curvedness, sig.flat, sig.total_area
     # Gone before the graph's matrices are made (their peak is the run's at 10M faces):
     # the links' lengths and angles, the vertices (24 bytes per vertex) and the signals'

@@ -20,12 +20,13 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from . import consensus as cs
 from . import dual_graph as dg
 from . import heat
 from . import shape_index as shp
 from . import surface_scale as ss
 from . import weights as wt
-from .coarsen import Coarsening, aggregate_graph, coarsen_graph
+from .coarsen import aggregate_graph
 from .chunks import index_dtype
 from ..errors import ParameterError
 from .hierarchy import canonical_labels
@@ -112,6 +113,8 @@ class FaceSignals(ShortRepr):
     total_area : float
     field_at : callable(fraction, concave=False) -> CurvatureField, the surface's
         curvature averaged over ``fraction * sqrt(total_area)`` (cached dihedral angles).
+    laplacian : callable() -> csr_matrix, the mesh's cotangent Laplacian, made once when
+        first asked (every fixed-scale field's heat step).
     """
 
     shape_index: np.ndarray
@@ -120,6 +123,7 @@ class FaceSignals(ShortRepr):
     scale: float
     total_area: float
     field_at: Callable
+    laplacian: Callable
 
 
 def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
@@ -135,19 +139,24 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
     total_area = float(areas.sum())
     theta_edges = lap = normals = None
 
+    def laplacian():
+        nonlocal lap
+        if lap is None:
+            lap = heat.cotangent_laplacian(v, f)  # one operator for every field
+        return lap
+
     def field_at(fraction, concave=False):
         # The curvature of the surface at a fixed scale (a fraction of
         # sqrt(area)), from every edge's dihedral angle: independent of how the
         # surface is triangulated (see surface_scale). ``concave``: from the
         # concave edges alone, so nearby convex bends cannot cancel a crease.
-        nonlocal theta_edges, lap, normals
+        nonlocal theta_edges, normals
         if theta_edges is None:
             normals = dg.face_normals(v, f)
             theta_edges = dg.dihedral_angles(v, f, adj, normals=normals)
-            lap = heat.cotangent_laplacian(v, f)  # one operator for every field
         angles = np.minimum(theta_edges, 0.0) if concave else theta_edges
         return ss.surface_curvature(v, f, adj.edges, angles, fraction * np.sqrt(total_area),
-                                    areas=areas, laplacian=lap, normals=normals)
+                                    areas=areas, laplacian=laplacian(), normals=normals)
 
     if params["curvature_scale"]:
         field = field_at(params["curvature_scale"])
@@ -159,7 +168,7 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
     si = shp.shape_index(fk1, fk2)
     si[flat] = np.nan
     return FaceSignals(shape_index=si, curvedness=curv, flat=flat, scale=scale,
-                       total_area=total_area, field_at=field_at)
+                       total_area=total_area, field_at=field_at, laplacian=laplacian)
 
 
 @dataclass(frozen=True, repr=False)
@@ -182,10 +191,11 @@ class SimilarityGraph(ShortRepr):
     by_area: bool
 
 
-def link_weights(v, f, areas, geometry, signals, params):
+def link_weights(v, f, areas, geometry, signals, params, diameters=None):
     """Per link of ``geometry`` (:class:`.geometry.MeshGeometry`): the similarity weight
     and the plain length, both in the weights' length unit, and what the graph's volumes
-    need: ``(weights, lengths, cell, by_area)`` (:func:`similarity_graph`)."""
+    need: ``(weights, lengths, cell, by_area)`` (:func:`similarity_graph`). ``diameters``:
+    the shape diameter per working vertex, read by the ``thickness`` option."""
     si, scale, field_at, total_area = (signals.shape_index, signals.scale, signals.field_at,
                                        signals.total_area)
 
@@ -219,6 +229,12 @@ def link_weights(v, f, areas, geometry, signals, params):
                         strength=strength, theta=geometry.theta,
                         bend=(_edge_bend(field_at(params["bend_scale"], concave=True), v, links)
                               if params["bend_scale"] else None))
+    if params["thickness"]:
+        # (Diameters in the input's units: only changes of their log are read.)
+        w = w * wt.thickness_factor(v, f, links.pairs, diameters,
+                                    params["thickness_scale"] * np.sqrt(total_area),
+                                    params["thickness"], areas=areas,
+                                    laplacian=signals.laplacian())
     # The plain length of every link, in the weights' unit: each split's cut
     # length and crease strength (the mean similarity factor along the cut).
     return w, np.maximum(links.lengths / length_unit, 1e-300), cell, by_area
@@ -317,8 +333,8 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         vol = np.asarray(base.sum(axis=1)).ravel() if base_volume is None else base_volume
         equal_area = by_area or params["coarsen_by"] == "area"
         runs = int(params["consensus"]) if params["one_hierarchy"] else 1
-        coarsenings, on_shared = _coarsenings(base, vol, base_area, int(params["coarsen"]),
-                                              equal_area, runs)
+        runs_of, on_shared = cs.coarsenings(base, vol, base_area, int(params["coarsen"]),
+                                            equal_area, runs)
 
         def on(c, count, probe=False):
             # A probe records no cut lengths (they change no label; aggregating the
@@ -330,7 +346,7 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
                            faces, count, report=not probe)
 
         watch.lap("coarsen")
-        coarse = coarsenings[0] if runs == 1 else _consensus(coarsenings, on_shared, on)
+        coarse = runs_of[0] if runs == 1 else cs.consensus_choice(runs_of, on_shared, on)
         hier = on(coarse, n_segments)
     else:
         watch.lap("coarsen")
@@ -339,90 +355,6 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
         hier.face_map = coarse.groups
     watch.lap("cuts")
     return hier, base, base_area, groups, coarse
-
-
-def _coarsenings(base, volume, area, target, equal_area, runs):
-    """``runs`` coarsenings of ``base`` to ``target`` aggregates: the plain one (salt 0,
-    what one run gives) and ``runs - 1`` with other tie-breaks of the matching. The
-    rounds down to 8 x ``target`` nodes are shared (they are most of the time, and the
-    last rounds decide where the aggregate boundaries fall).
-
-    Returns the coarsenings (each ``groups`` maps ``base``'s nodes) and, with
-    ``runs > 1``, the shared rounds' result: each coarsening's aggregate of a shared
-    node, (runs, n_shared), and the shared nodes' areas, for comparing the
-    coarsenings on the shared nodes instead of every base node (the medoid); else None.
-    """
-    if runs == 1:
-        return [coarsen_graph(base, volume, area, target, equal_area=equal_area)], None
-    total = float(np.asarray(area, np.float64).sum())
-    shared = coarsen_graph(base, volume, area, target, equal_area=equal_area, stop=8 * target)
-    n_shared = shared.adjacency.shape[0]
-    # Go on from the shared nodes themselves: each run's map of them is its own groups,
-    # and composed with the shared map it is exactly what one call makes (g[groups]).
-    start = Coarsening(groups=np.arange(n_shared, dtype=index_dtype(n_shared)),
-                       adjacency=shared.adjacency, volume=shared.volume, area=shared.area)
-    runs_on_shared = [coarsen_graph(None, None, None, target, equal_area=equal_area,
-                                    salt=salt, start=start, total_area=total)
-                      for salt in range(runs)]
-    coarsenings = [Coarsening(groups=c.groups[shared.groups], adjacency=c.adjacency,
-                              volume=c.volume, area=c.area) for c in runs_on_shared]
-    return coarsenings, ([c.groups for c in runs_on_shared], shared.area)
-
-
-def _consensus(coarsenings, on_shared, on):
-    """The coarsening whose hierarchy the others agree with most (:func:`_medoid`), from
-    every coarsening's first 8 levels, whatever the count asked (the choice must not
-    depend on it: -k K stays level K of the automatic run). ``on_shared``: the second
-    value of :func:`_coarsenings`; ``on(coarsening, count, probe)``: its hierarchy."""
-    def probe(c):
-        try:
-            return on(c, _CONSENSUS_LEVELS, probe=True)
-        except ParameterError:  # fewer parts possible: what the automatic run makes
-            return on(c, None, probe=True)
-
-    # Compared on the shared rounds' nodes (24k at most, not every face): the
-    # coarsenings differ only above them.
-    shared_maps, shared_area = on_shared
-    return coarsenings[_medoid([probe(c) for c in coarsenings], shared_maps, shared_area)]
-
-
-def area_rand_error(a, b, weight):
-    """The probability that two points drawn by ``weight`` (area) are in one part in one
-    labelling and in two in the other: the Rand index's error, area-weighted (so it does
-    not depend on how the surface is triangulated; the benchmark's unweighted pair count
-    is :func:`~meshlab_spectral.evaluation.metrics.rand_index_error`). ``a``, ``b``: (n,)
-    labels 0..k-1."""
-    w = np.asarray(weight, np.float64)
-    w = w / float(w.sum())
-    kb = int(b.max()) + 1
-    joint = np.bincount(a.astype(np.int64) * kb + b, weights=w)
-    rows, cols = np.bincount(a, weights=w), np.bincount(b, weights=w)
-    return float(max((rows ** 2).sum() + (cols ** 2).sum() - 2 * (joint ** 2).sum(), 0.0))
-
-
-#: The levels the consensus compares (2..8: where the first, largest parts are decided).
-_CONSENSUS_LEVELS = 8
-
-
-def _medoid(hierarchies, maps, area, deepest=_CONSENSUS_LEVELS):
-    """Index of the hierarchy that agrees most with the others: the least sum of
-    :func:`area_rand_error` over levels 2..``deepest`` (those both have; ties: the first).
-    ``maps[i]``: each base node's node in hierarchy i."""
-    n = len(hierarchies)
-    depth = [min(h.max_segments, deepest) for h in hierarchies]
-    pair_cost = np.zeros((n, n))
-    for k in range(2, max(depth) + 1):
-        # Each hierarchy's level k on the base nodes once (n_base values each), for all pairs.
-        have = [i for i in range(n) if depth[i] >= k]
-        labels = {i: hierarchies[i].labels(k)[maps[i]] for i in have}
-        for x, i in enumerate(have):
-            for j in have[x + 1:]:
-                pair_cost[i, j] += area_rand_error(labels[i], labels[j], area)
-        del labels
-    cost = pair_cost.sum(axis=1) + pair_cost.sum(axis=0)
-    # Equal costs (identical hierarchies) may differ in the last bits by the order of
-    # their sums: such ties go to the first coarsening (the plain one when it is tied).
-    return int(np.flatnonzero(cost <= cost.min() * (1 + 1e-12))[0])
 
 
 class Postprocess:
