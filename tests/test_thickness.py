@@ -59,7 +59,15 @@ def test_a_constant_or_missing_thickness_changes_nothing():
     assert np.allclose(thickness_factor(v, f, pairs, np.full(len(v), 2.5), 0.4, 6.0), 1.0)
     assert np.array_equal(thickness_factor(v, f, pairs, _step_diameters(v), 0.4, 0.0),
                           np.ones(len(pairs)))
-    # Rays that found no other side (NaN, 0): read as the floor, never NaN.
+    # Rays that found no other side (NaN, 0: an open scan's hole) are missing, not thin:
+    # a constant thickness with a region of them still changes nothing, scattered ones
+    # leave the step's factor finite.
+    hole = np.full(len(v), 2.5)
+    hole[(v[:, 0] > 2.0) & (v[:, 1] > 0)] = np.nan
+    hole[(v[:, 0] < -2.0) & (v[:, 1] > 0)] = 0.0
+    assert thickness_factor(v, f, pairs, hole, 0.4, 6.0).min() > 0.99
+    assert np.array_equal(thickness_factor(v, f, pairs, np.full(len(v), np.nan), 0.4, 6.0),
+                          np.ones(len(pairs)))
     d = _step_diameters(v)
     d[::7], d[3::11] = np.nan, 0.0
     g = thickness_factor(v, f, pairs, d, 0.4, 6.0)

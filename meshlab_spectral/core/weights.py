@@ -119,8 +119,9 @@ def thickness_factor(vertices, faces, pairs, thickness, radius, strength, areas=
     faces : (n_faces, 3) int array
     pairs : (n_links, 2) int array of face pairs.
     thickness : (n_vertices,) float array, the shape diameter (length); values that
-        are not finite or not positive (rays that found no opposite side) and values
-        below 5 % of the median are read as 5 % of the median.
+        are not finite or not positive (rays that found no opposite side) are missing:
+        the average is over the known ones (none known: 1 everywhere); values below 5 %
+        of the known ones' median are read as 5 % of it.
     radius : float > 0, the averaging radius (length).
     strength : float >= 0; 0 gives 1 everywhere.
     areas : (n_faces,) float array, optional.
@@ -139,11 +140,24 @@ def thickness_factor(vertices, faces, pairs, thickness, radius, strength, areas=
     f = np.asarray(faces, np.int64)
     s = np.asarray(thickness, np.float64)
     ok = np.isfinite(s) & (s > 0)
-    floor = 0.05 * float(np.median(s[ok])) if ok.any() else 1.0
+    if not ok.any():
+        return np.ones(pairs.shape[0])
+    floor = 0.05 * float(np.median(s[ok]))
     log_s = np.log(np.maximum(np.where(ok, s, floor), floor))
     mass = vertex_areas(v, f, areas)
-    field = heat_step(v, f, (mass * log_s)[:, None], radius, areas=areas,
-                      laplacian=laplacian)[:, 0]
+    if np.all(ok | (mass <= 0)):  # (unreferenced vertices have none, and no weight)
+        field = heat_step(v, f, (mass * log_s)[:, None], radius, areas=areas,
+                          laplacian=laplacian)[:, 0]
+    else:
+        # Missing diameters (rays that left through a hole of an open scan) are not thin
+        # places: average the known ones alone (a normalised heat step: the known values'
+        # mass diffused beside them), so a hole makes no boundary.
+        known = mass * ok
+        both = heat_step(v, f, np.stack([known * log_s, known], axis=1), radius,
+                         areas=areas, laplacian=laplacian)
+        reached = both[:, 1] > 1e-9
+        field = np.where(reached, both[:, 0] / np.where(reached, both[:, 1], 1.0),
+                         float(np.average(log_s[ok], weights=mass[ok] + 1e-300)))
     per_face = field[f].mean(axis=1)
     centre = v[f].mean(axis=1)
     i, j = pairs[:, 0], pairs[:, 1]
