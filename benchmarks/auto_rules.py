@@ -16,6 +16,15 @@ that hierarchy:
   the first cut whose crease strength (the mean similarity factor along it: 1
   through smooth surface, near 0 along a concave crease or a saddle) is above
   T: a natural cut must follow a crease.
+- ``significance`` (option ``significance=(c, s)``, ``max_significance=T``): stop
+  at the first split, forced ones included, whose ``score * crease**c *
+  share**(-s)`` is above T (``share``: the smaller side's share of the area),
+  capped at 12 parts. Exponents and threshold are chosen together on a grid, on
+  the tuning half, by ``1-RI - 0.05 x (share of models within 1.5x of k)`` (a
+  tenth more models within 1.5x is worth 0.005 of 1-RI); reported with the
+  held-out half and leave-one-category-out (all three chosen on the other
+  eighteen categories). With one hierarchy the deep run goes on through forced
+  cuts (``max_significance=inf``) to 26 levels, so every threshold is a prefix.
 
 Each threshold is scored by the mean 1-RI against people and the share of
 models whose count is within 1.5x of the benchmark's k. The statistic,
@@ -62,6 +71,11 @@ RULES = {
     "first_crease": ("crease", np.round(np.append(np.arange(0.4, 0.81, 0.05), 1.0), 3)),
 }
 VARIANTS = ("iso", "dec", "half", "local")
+#: The significance rule's grid: crease exponents, size exponents, thresholds.
+SIGNIFICANCE_GRID = ((0.0, 1.0, 2.0, 3.0, 4.0), tuple(np.round(np.arange(0.0, 2.01, 0.2), 1)),
+                     np.round(np.exp(np.linspace(np.log(0.01), np.log(10.0), 140)), 5))
+#: Worth of the share of models within 1.5x of k, in 1-RI, in the significance choice.
+WITHIN_WEIGHT = 0.05
 
 
 def deep_model(mid, data_dir, options, preset="default"):
@@ -73,9 +87,13 @@ def deep_model(mid, data_dir, options, preset="default"):
     params = resolve_options(preset, options)
     cap, max_score = int(params["max_segments"]), float(params["max_score"])
 
+    deep = {"max_score": np.inf, "explore": 1.0, "max_segments": 40}
+    if params["one_hierarchy"]:
+        # Through forced cuts too (the significance rule may keep them), to 2 x 12 + 2 levels.
+        deep = {"significance": params["significance"] or (0.0, 0.0),
+                "max_significance": np.inf, "max_segments": cap}
     seg = mls.segment_meshset(os.path.join(data_dir, "off", f"{mid}.off"), None, preset,
-                              **{**options, "max_score": np.inf, "explore": 1.0,
-                                 "max_segments": 40})
+                              **{**options, **deep})
     refs = read_references(data_dir, mid, seg.labels.size)
     h = seg.hierarchy
     scored = {}  # thresholds that give the same parts are scored once
@@ -114,7 +132,86 @@ def deep_model(mid, data_dir, options, preset="default"):
             rows.append((len(kept) + 1, score(("kept",) + tuple(kept),
                                               lambda: seg._finish(h._labels_of(kept)))))
         out[rule] = rows
+    total = h.nodes[0].area
+    out["splits"] = [(s.kind, s.score, s.crease, min(s.areas) / total) for s in h.splits]
+    out["levels"] = [score(("level", k), lambda k=k: seg.labels_at(k))
+                     for k in range(1, seg.n_levels + 1)]
     return out
+
+
+def significance_levels(value, exponents, thresholds, cap=12):
+    """The significance rule's automatic count on one deep run (``deep_model``'s value)
+    for every threshold: the splits before the first one (components excepted) whose
+    :func:`~meshlab_spectral.core.recursive.significance_of` is above it, capped."""
+    from meshlab_spectral.core.recursive import significance_of
+
+    values = np.array([-np.inf if kind == "component"
+                       else significance_of(score, crease, share, exponents)
+                       for kind, score, crease, share in value["splits"]] or [-np.inf])
+    # The first split above T is the first prefix maximum above T.
+    n = np.searchsorted(np.maximum.accumulate(values), thresholds, side="right")
+    n = np.minimum(n, len(value["splits"]))
+    return np.minimum(n + 1, min(cap, len(value["levels"])))
+
+
+class SignificanceGrid:
+    """Every run's count and 1-RI at every grid point (computed once), and the mean
+    1-RI and share within 1.5x of k over any set of models."""
+
+    def __init__(self, results, k_of):
+        self.keys = [(c, s) for c in SIGNIFICANCE_GRID[0] for s in SIGNIFICANCE_GRID[1]]
+        self.thresholds = SIGNIFICANCE_GRID[2]
+        self.runs = list(results)
+        self.ri = np.empty((len(self.runs), len(self.keys), len(self.thresholds)))
+        self.within = np.empty_like(self.ri, dtype=bool)
+        for i, (m, mesh) in enumerate(self.runs):
+            value = results[(m, mesh)]
+            levels = np.asarray(value["levels"])
+            for j, key in enumerate(self.keys):
+                k = significance_levels(value, key, self.thresholds)
+                self.ri[i, j], self.within[i, j] = levels[k - 1], (k * 1.5 >= k_of[m]) & \
+                    (k <= 1.5 * k_of[m])
+
+    def rows(self, keep):
+        return np.array([keep(m, mesh) for m, mesh in self.runs])
+
+    def best(self, rows):
+        """(exponents, threshold) minimising 1-RI - WITHIN_WEIGHT x within over ``rows``."""
+        objective = self.ri[rows].mean(axis=0) - WITHIN_WEIGHT * self.within[rows].mean(axis=0)
+        j, t = np.unravel_index(np.argmin(objective), objective.shape)
+        return j, t
+
+    def at(self, rows, j, t):
+        return float(self.ri[rows, j, t].mean()), float(self.within[rows, j, t].mean())
+
+
+def significance_report(results, tune, hold, k_of, cat_of, meshings):
+    """The chosen exponents and threshold, held out and left one category out (lines)."""
+    grid = SignificanceGrid(results, k_of)
+    tune_, hold_ = set(tune), set(hold)
+    j, t = grid.best(grid.rows(lambda m, mesh: m in tune_))
+    (c, s), threshold = grid.keys[j], float(grid.thresholds[t])
+    lines = ["", "Significance rule (exponents and threshold chosen together on the tuning half "
+             f"by 1-RI - {WITHIN_WEIGHT:g} x within 1.5x): c = {c:g}, s = {s:g}, "
+             f"T = {threshold:.3g}", "", "| models | mesh | 1-RI | within 1.5x |", "|---|---|---|---|"]
+    rows = {}
+    for name, ids in (("tuning", tune_), ("held-out", hold_), ("all", tune_ | hold_)):
+        for mesh in meshings + ("mean",):
+            keep = grid.rows(lambda m, x: m in ids and mesh in ("mean", x))
+            if keep.any():
+                rows[f"{name}/{mesh}"] = grid.at(keep, j, t)
+                lines.append(f"| {name} | {mesh} | {rows[f'{name}/{mesh}'][0]:.4f} | "
+                             f"{100 * rows[f'{name}/{mesh}'][1]:.0f} % |")
+    ri, within = [], []
+    for cat in sorted(set(cat_of[m] for m, _ in grid.runs)):
+        jc, tc = grid.best(grid.rows(lambda m, _: cat_of[m] != cat))
+        inside = grid.rows(lambda m, _: cat_of[m] == cat)
+        ri += list(grid.ri[inside, jc, tc])
+        within += list(grid.within[inside, jc, tc])
+    loco = (float(np.mean(ri)), float(np.mean(within)))
+    lines += ["", "Leave one category out (exponents and threshold chosen on the other eighteen): "
+              f"1-RI {loco[0]:.4f}, within 1.5x {100 * loco[1]:.0f} %"]
+    return lines, {"exponents": [c, s], "threshold": threshold, "rows": rows, "loco": loco}
 
 
 def _summary(results, models, k_of, rule, j):
@@ -193,6 +290,10 @@ def main():
             lines.append(f"| {rule} | {thresholds[j]:g} | {report['rules'][rule][j]['RI']:.4f} | "
                          f"{ri_h:.4f} | {100 * within_h:.0f} % | {loco:.4f} | "
                          f"{100 * loco_within:.0f} % |")
+    if a.models == "all":
+        extra, report["significance"] = significance_report(results, tune, hold, k_of, cat_of,
+                                                            meshings)
+        lines += extra
     fileio.write_text(os.path.join(a.out, "results.json"), json.dumps(report, indent=1))
     fileio.write_text(os.path.join(a.out, "results.md"), "\n".join(lines) + "\n")
     print("\n".join(lines))

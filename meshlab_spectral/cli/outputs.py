@@ -242,7 +242,17 @@ def one_part_hint(seg):
     root = next((s for s in seg.hierarchy.splits if s.node == 0), None)
     kind, score = (root.kind, root.score) if root is not None else \
         (seg.hierarchy.whole_cut or ("none", float("inf")))
-    if kind == "cut":
+    exponents, threshold = seg.params.get("significance"), "max_score"
+    if exponents is not None and root is not None and kind in ("cut", "forced"):
+        from ..core.recursive import significance_of
+
+        threshold = "max_significance"
+        share = min(root.areas) / seg.hierarchy.nodes[0].area
+        value = significance_of(root.score, root.crease, share, exponents)
+        why = (f"the best cut of the whole mesh has significance {value:.3g} (score "
+               f"{score:.3g}, crease {root.crease:.2g}, smaller side {100 * share:.2g} % of the "
+               f"area), above max_significance={seg.params['max_significance']:g}")
+    elif kind == "cut":
         why = (f"the best cut of the whole mesh scored {score:.3g}, above "
                f"max_score={seg.params['max_score']:g}")
     elif kind == "small side":
@@ -250,4 +260,4 @@ def one_part_hint(seg):
     else:
         why = "the mesh has no cut to make"
     return ("1 part: " + why + ". For a CAD model (flat faces between sharp creases) try "
-            "--preset cad; to get parts anyway, ask for a count (-k 8) or raise -o max_score")
+            f"--preset cad; to get parts anyway, ask for a count (-k 8) or raise -o {threshold}")

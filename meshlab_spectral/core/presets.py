@@ -46,6 +46,8 @@ OPTION_DOCS = {
     "forced_balance": "balance exponent of forced cuts (null = off): favours cutting off small pieces",
     "min_fraction": "smallest part a cut may create, as a fraction of the mesh's faces (of its area with volume=area)",
     "max_score": "automatic stopping: a cut is natural while ratio * sqrt(size) <= this (size: faces, or area fraction with volume=area)",
+    "significance": "automatic stopping by significance: exponents (c, s); a split, forced ones included, is natural while score * crease^c * (smaller side's share of the area)^-s <= max_significance (crease: the mean similarity factor along the cut, 1 through smooth surface), so a cut through a thin part's smooth middle or one that cuts off a speck is not a reason to go on (null = score <= max_score, natural cuts only)",
+    "max_significance": "the threshold of the significance rule",
     "stop_rule": "automatic stopping: first (stop at the first unnatural cut, in split order) | skip (pass over that part, go on with the others)",
     "max_segments": "cap on the number of segments in automatic mode (finer levels are still recorded)",
     "solver": "eigensolver: auto | dense | eigsh | lobpcg",
@@ -88,6 +90,8 @@ _PRESETS = {
         split_order="faces",
         min_fraction=0.0,
         max_score=0.15,
+        significance=None,
+        max_significance=math.inf,
         stop_rule="skip",
         forced_score=0.17,
         forced_balance=None,
@@ -206,10 +210,21 @@ _PRESETS["cad"] = dict(_PRESETS["default"], sharp_angle=45.0, sharp_weight=0.01,
 #: the originals and their four copies goes 0.096 -> 0.095 (originals 0.095 both), models
 #: changing parts on the half-refined copies 12 -> 8 %, on the locally refined ones 10 -> 7 %;
 #: automatic 0.117 -> 0.116; 1.7x the benchmark's time (docs/results.md "Consensus").
+#: The automatic count by significance (docs/results.md "The automatic count by
+#: significance"): a split, forced ones too, is natural while score x crease^3 / share^1.6
+#: <= 2.75 (share: the smaller side's part of the surface's area; crease: 1 through smooth
+#: surface, near 0 along a concave crease). Small sides weigh against a cut and a crease
+#: for it, so specks and the smooth pieces of thin parts (a table's leg cut again) stop
+#: the count, while a fin behind a crease (a forced cut by the score) does not. Exponents
+#: and threshold chosen together on the tuning half over the originals and their four
+#: copies, on a grid whose optimum is a flat ridge (benchmarks/auto_rules.py); the same
+#: rule for the default was no better than its score rule (the tuning half chose
+#: exponents 0).
 _PRESETS["surface"] = dict(_PRESETS["default"], curvature_scale=0.02, bend_scale=0.006,
                            volume="area", one_hierarchy=True, forced_score=0.2,
                            band_curvedness=(0.5, 1.5), consensus=5,
-                           coarsen_by="area")  # (volume="area" implies it; stated here)
+                           coarsen_by="area",  # (volume="area" implies it; stated here)
+                           significance=(3.0, 1.6), max_significance=2.75)
 
 #: Read-only: a preset's values never change at run time (``paper`` never
 #: changes at all); pass options to override them.
@@ -276,6 +291,15 @@ def _ramp(value):
     return (lo, hi)
 
 
+def _exponents(value):
+    if value is None:
+        return None
+    c, s = _pair(value, "a pair of exponents (c, s) or null")
+    if not (0.0 <= c <= 10.0 and 0.0 <= s <= 10.0):
+        raise ValueError("must satisfy 0 <= c, s <= 10")
+    return (c, s)
+
+
 def _band(value):
     lo, hi = _pair(value, "a pair of numbers (lo, hi)")
     if not 0.0 <= lo < hi <= 1.0:
@@ -313,6 +337,8 @@ _CHECKS = {
     "forced_score": _number(0, lo_open=True, inf=True),
     "forced_balance": _number(0, 1, lo_open=True, optional=True),
     "max_score": _number(0, lo_open=True, inf=True),
+    "significance": _exponents,
+    "max_significance": _number(0, lo_open=True, inf=True),
     "stop_rule": _choice("first", "skip"),
     "max_segments": _number(1, integer=True),
     "solver": _choice("auto", "dense", "eigsh", "lobpcg"),

@@ -54,7 +54,7 @@ if TYPE_CHECKING:
 from .bisection import Candidate, CutRule, NO_CUT
 from .hierarchy import Hierarchy, HierarchyNode, Split
 
-__all__ = ["Frontier", "recursive_bisection"]
+__all__ = ["Frontier", "recursive_bisection", "significance_of", "Natural"]
 
 
 class Frontier:
@@ -152,8 +152,9 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         min_size: float | None = None, mass: ArrayLike | None = None,
                         lengths: SparseMatrix | None = None, explore: float = 1.0,
                         one_hierarchy: bool = False, stop_rule: str = "skip",
-                        near_tie: float = 0.0,
-                        directions: int = 0) -> Hierarchy:
+                        near_tie: float = 0.0, directions: int = 0,
+                        significance: tuple | None = None, max_significance: float = np.inf,
+                        ) -> Hierarchy:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -192,9 +193,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     one_hierarchy : bool
         Build the same hierarchy with and without a count: natural cuts
         (cheapest first) before forced ones, forced cuts in both modes. The
-        automatic mode then stops at the first split that is not natural (forced,
-        a fallback, or scoring above ``max_score``) and keeps the deeper levels,
-        so a run to ``n_segments=K`` gives exactly the automatic run's level K.
+        automatic mode then stops at the first split that is not natural (a fallback,
+        not :class:`Natural`) and keeps the deeper levels: ``n_segments=K`` is its level K.
     explore : float, automatic mode: after stopping, also record the cuts
         scoring up to ``explore * max_score`` (at most twice the chosen count
         plus two leaves), for finer levels; 1 records nothing more.
@@ -204,6 +204,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     near_tie, directions : see :func:`~.bisection.best_cut`; ``near_tie``
         also orders the leaves (``split_order="cheeger"``): of the cuts within
         ``near_tie`` of the cheapest, the one with the largest smaller side goes first.
+    significance, max_significance : exponents ``(c, s)`` and threshold of the automatic
+        mode's rule by :func:`significance_of` (:class:`Natural`); None: ``max_score``.
 
     Returns
     -------
@@ -229,13 +231,73 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                      size=None if size is None else np.asarray(size, np.float64),
                      mass=None if mass is None else np.asarray(mass, np.float64),
                      lengths=None if lengths is None else sp.csr_matrix(lengths, dtype=np.float64))
+    natural = Natural(max_score, significance, max_significance)
     if one_hierarchy:
-        _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress)
+        _grow_one_hierarchy(front, split_order, n_segments, natural, max_segments, progress)
     else:
-        _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore,
+        _grow(front, split_order, n_segments, natural, max_segments, stop_rule, explore,
               progress)
     _finish(front, n_segments, size)
     return front.hierarchy
+
+
+def significance_of(score, crease, share, exponents):
+    """How clearly a cut marks a part (lower: clearer), the automatic mode's statistic
+    with ``significance``: ``score * crease**c * share**(-s)``.
+
+    Parameters
+    ----------
+    score : float, the cut's ``ratio * sqrt(size)`` (:class:`~.hierarchy.Split`).
+    crease : float, the mean similarity factor along the cut (1 through smooth surface,
+        near 0 along a concave crease or a saddle); NaN (no lengths) reads as 1.
+    share : float in (0, 1], the smaller side's share of the whole surface's area.
+    exponents : (c, s), floats >= 0.
+
+    Returns
+    -------
+    float >= 0.
+
+    A thin part is cheap to cut anywhere (a cylinder of radius r and length H cut
+    across its middle scores about ``2 sqrt(2 pi r / H)``), so the score alone makes
+    a table's leg or a finger into several parts; a person's boundary follows a
+    crease, so the crease counts ``c`` times more, and a large piece is a part more
+    often than a small one (``share**-s``).
+    """
+    c, s = exponents
+    crease = 1.0 if not np.isfinite(crease) else max(float(crease), 0.0)
+    return float(score) * crease ** c * max(float(share), 1e-12) ** (-s)
+
+
+class Natural:
+    """The automatic mode's test of a leaf's candidate: is it a natural split?
+
+    Components always are; a cut taken as a fallback never is. Without
+    ``significance``: a cut (not a forced one) scoring at most ``max_score``. With
+    it: a cut or forced cut whose :func:`significance_of` is at most
+    ``max_significance``.
+    """
+
+    def __init__(self, max_score, significance=None, max_significance=np.inf):
+        self.max_score, self.significance = float(max_score), significance
+        self.max_significance = float(max_significance)
+
+    def widened(self, factor):
+        """The same test with thresholds ``factor`` times higher (``explore``)."""
+        return Natural(self.max_score * factor, self.significance, self.max_significance * factor)
+
+    def __call__(self, front, leaf):
+        c = front.candidate(leaf)
+        if c.kind == "component":
+            return True
+        if c.mask is None or c.fallback is not None:
+            return False
+        if self.significance is None:
+            return c.kind == "cut" and c.score <= self.max_score
+        area = front.area[front.hierarchy.nodes[leaf].faces]
+        side = float(area[c.mask].sum())
+        share = min(side, float(area.sum()) - side) / front.hierarchy.nodes[0].area
+        return significance_of(c.score, c.crease, share, self.significance) \
+            <= self.max_significance
 
 
 def _finish(front, n_segments, size):
@@ -254,12 +316,12 @@ def _finish(front, n_segments, size):
             f"(parts smaller than {smallest} are not split)")
 
 
-def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, explore, progress):
+def _grow(front, split_order, n_segments, natural, max_segments, stop_rule, explore, progress):
     """Split until ``n_segments`` leaves or the stopping rule; in automatic mode then
     record finer levels (cuts up to ``explore`` x the threshold)."""
     target = n_segments if n_segments is not None else max_segments
     while len(front.leaves) < target:
-        leaf = _next_split(front, split_order, n_segments, max_score, stop_rule)
+        leaf = _next_split(front, split_order, n_segments, natural, stop_rule)
         if leaf is None:
             break
         front.split(leaf)
@@ -271,13 +333,13 @@ def _grow(front, split_order, n_segments, max_score, max_segments, stop_rule, ex
         # finer levels for labels_at() / labels_at_score() without recomputing.
         limit = min(max(max_segments, 64), 2 * len(front.leaves) + 2)
         while len(front.leaves) < limit:
-            leaf = _next_split(front, split_order, None, explore * max_score, stop_rule)
+            leaf = _next_split(front, split_order, None, natural.widened(explore), stop_rule)
             if leaf is None:
                 break
             front.split(leaf)
 
 
-def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments, progress):
+def _grow_one_hierarchy(front, split_order, n_segments, natural, max_segments, progress):
     """Split in count mode (natural cuts first, then forced ones) until ``n_segments``
     leaves, or, in automatic mode, until a little past the first split that is not
     natural: the count there (at most ``max_segments``) is the automatic result, the
@@ -286,13 +348,10 @@ def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments,
     goal = n_segments if n_segments is not None else max(max_segments, 64)
     chosen = None
     while len(front.leaves) < goal:
-        leaf = _next_split(front, split_order, goal, max_score, forced_last=True)
+        leaf = _next_split(front, split_order, goal, natural, forced_last=True)
         if leaf is None:
             break
-        c = front.candidate(leaf)
-        natural = c.kind == "component" or (c.kind == "cut" and c.fallback is None
-                                            and c.score <= max_score)
-        if chosen is None and (not natural or len(front.leaves) >= max_segments):
+        if chosen is None and (not natural(front, leaf) or len(front.leaves) >= max_segments):
             chosen = len(front.leaves)
             if n_segments is None:
                 goal = min(goal, 2 * chosen + 2)  # explore a few levels further
@@ -307,12 +366,12 @@ def _grow_one_hierarchy(front, split_order, n_segments, max_score, max_segments,
         hier.n_chosen = chosen if chosen is not None else min(len(front.leaves), max_segments)
 
 
-def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", forced_last=False):
+def _next_split(front, split_order, n_segments, natural, stop_rule="skip", forced_last=False):
     """The leaf to split next, or None to stop.
 
     Disconnected leaves come first (zero-cost component splits), then the
     leaves in ``split_order``; the first whose candidate may be made wins. In
-    automatic mode a cut scoring above ``max_score`` is not natural: with
+    automatic mode a cut that is not ``natural`` (a :class:`Natural`) is not made: with
     ``stop_rule="skip"`` that leaf is passed over and the others go on, with
     ``"first"`` the recursion stops at the first such cut in the order. With a
     count and no allowed cut left, the cheapest cut rejected for its small side
@@ -333,7 +392,7 @@ def _next_split(front, split_order, n_segments, max_score, stop_rule="skip", for
         c = front.candidate(leaf)
         if c.mask is None:
             continue
-        if n_segments is None and c.kind == "cut" and c.score > max_score:
+        if n_segments is None and c.kind == "cut" and not natural(front, leaf):
             if stop_rule == "first":
                 return None  # the next cut in order is not natural: stop here
             continue

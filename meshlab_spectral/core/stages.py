@@ -324,7 +324,8 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
             mass=g_area if by_area else None, lengths=lengths, explore=float(params["explore"]),
             stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]),
             near_tie=float(params["near_tie"]),
-            directions=int(params["directions"]))
+            directions=int(params["directions"]), significance=params["significance"],
+            max_significance=float(params["max_significance"]))
 
     coarse = None
     # Coarsen only when every requested part can still hold many aggregates.
