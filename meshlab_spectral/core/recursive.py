@@ -258,10 +258,10 @@ def significance_of(score, crease, share, exponents):
     float >= 0.
 
     A thin part is cheap to cut anywhere (a cylinder of radius r and length H cut
-    across its middle scores about ``2 sqrt(2 pi r / H)``), so the score alone makes
-    a table's leg or a finger into several parts; a person's boundary follows a
-    crease, so the crease counts ``c`` times more, and a large piece is a part more
-    often than a small one (``share**-s``).
+    across its middle scores about ``2 sqrt(2 pi r / H)``), so by the score alone a
+    table's leg cut again looks like a part; a person's boundary follows a crease
+    (``crease**c`` lowers the value along one) and a small piece is a part less often
+    than a large one (``share**-s`` raises it for a small side).
     """
     c, s = exponents
     crease = 1.0 if not np.isfinite(crease) else max(float(crease), 0.0)
