@@ -77,6 +77,12 @@ class Frontier:
     def size_of(self, leaf):
         return float(self.size[self.hierarchy.nodes[leaf].faces].sum())
 
+    def smaller_side(self, leaf):
+        """Area of the smaller side of the leaf's candidate cut."""
+        area = self.area[self.hierarchy.nodes[leaf].faces]
+        mask = self.candidate(leaf).mask
+        return min(float(area[mask].sum()), float(area[~mask].sum()))
+
     def _subgraph(self, leaf):
         if leaf not in self._subgraphs:
             idx = self.hierarchy.nodes[leaf].faces
@@ -293,9 +299,7 @@ class Natural:
             return False
         if self.significance is None:
             return c.kind == "cut" and c.score <= self.max_score
-        area = front.area[front.hierarchy.nodes[leaf].faces]
-        side = float(area[c.mask].sum())
-        share = min(side, float(area.sum()) - side) / front.hierarchy.nodes[0].area
+        share = front.smaller_side(leaf) / front.hierarchy.nodes[0].area
         return significance_of(c.score, c.crease, share, self.significance) \
             <= self.max_significance
 
@@ -428,11 +432,6 @@ def _tied_leaf_first(front, order, forced_last):
     tied = [leaf for leaf in ready
             if front.candidate(leaf).ratio <= lowest * (1 + front.rule.near_tie)]
 
-    def smaller_side(leaf):
-        area = front.area[front.hierarchy.nodes[leaf].faces]
-        mask = front.candidate(leaf).mask
-        return min(area[mask].sum(), area[~mask].sum())
-
-    pick = max(tied, key=smaller_side)  # the first of equal sides: the lower ratio
+    pick = max(tied, key=front.smaller_side)  # the first of equal sides: the lower ratio
     order.remove(pick)
     order.insert(0, pick)
