@@ -668,10 +668,13 @@ def test_near_ties_go_to_the_cut_with_the_larger_smaller_side(monkeypatch):
                  2: SimpleNamespace(mask=mask2, ratio=ratio2, kind="cut", score=0.1)}
         nodes = {1: SimpleNamespace(faces=np.array([0, 1, 2])),
                  2: SimpleNamespace(faces=np.array([3, 4, 5, 6]))}
-        return SimpleNamespace(candidate=cands.get, disconnected=lambda leaf: False,
+        fake = SimpleNamespace(candidate=cands.get, disconnected=lambda leaf: False,
                                area=np.array([1.0, 5, 5, 1, 1, 1, 5]),
                                hierarchy=SimpleNamespace(nodes=nodes),
                                rule=SimpleNamespace(near_tie=near_tie))
+        # The frontier's own smaller-side area, on the fake's data.
+        fake.smaller_side = lambda leaf: recursive.Frontier.smaller_side(fake, leaf)
+        return fake
 
     for near_tie, ratio2, first in ((0.0, 1.0, 1), (0.1, 1.0, 2), (0.1, 1.2, 1)):
         order = [1, 2]
