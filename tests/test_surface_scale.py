@@ -187,9 +187,9 @@ def test_the_heat_step_on_cells_matches_the_analytic_torus():
     adj = face_adjacency(f)
     q = edge_curvature_tensors(v, adj.edges, dihedral_angles(v, f, adj), len(v))
     mass = vertex_areas(v, f)
-    lap = cotangent_laplacian(v, f)
-    x_cells = heat.coarse_heat_step(v, f, lap, q, mass, 0.5 * 0.5 ** 2, 0.125)
-    x_none = heat.coarse_heat_step(v, f, lap, q, mass, 0.0, 0.125)
+    cot = heat.corner_cotangents(v, f)
+    x_cells = heat.coarse_heat_step(v, f, cot, q, mass, 0.5 * 0.5 ** 2, 0.125)
+    x_none = heat.coarse_heat_step(v, f, cot, q, mass, 0.0, 0.125)
     rms = np.sqrt(((x_cells - exact.vertex_tensor) ** 2).sum(axis=1).mean())
     rms_none = np.sqrt(((x_none - exact.vertex_tensor) ** 2).sum(axis=1).mean())
     assert rms < 0.5 * rms_none
@@ -237,3 +237,82 @@ def test_the_cells_conjugate_gradients_reach_their_tolerance_or_say_so():
     assert err.max() < 1e-4
     with pytest.raises(RuntimeError, match="did not converge in 3 steps"):
         heat._jacobi_cg(system, rhs, max_iter=3)
+
+
+def test_corner_cotangents_by_hand():
+    # A right isosceles triangle: 90 degrees at corner 0 (cot 0), 45 at the others (cot 1);
+    # a triangle with a 120-degree corner: cot -1/sqrt(3) clamped to 0, 30 degrees at the
+    # others (cot sqrt(3)); a degenerate one: 0 everywhere.
+    s3 = np.sqrt(3.0)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0],
+                  [0, 0, 0], [1, 0, 0], [0.5, 0.5 / s3, 0],
+                  [0, 0, 0], [1, 0, 0], [2, 0, 0]], float)
+    f = np.array([[0, 1, 2], [5, 3, 4], [6, 7, 8]])
+    expect = np.array([[0, 1, 1], [0, s3, s3], [0, 0, 0]])
+    assert np.allclose(heat.corner_cotangents(v, f), expect)
+    # Given the areas (twice the area is |u x w| at every corner) the same values.
+    assert np.allclose(heat.corner_cotangents(v, f, face_areas(v, f)), expect)
+    # The Laplacian is built from them: L_01 of the first face is -(cot at corner 2) / 2.
+    lap = cotangent_laplacian(v, f)
+    assert lap[0, 1] == pytest.approx(-0.5) and lap[1, 2] == pytest.approx(0.0)
+
+
+def test_the_cells_conductances_are_the_laplacians_dual_edges():
+    # The cells' system from the faces' corners equals the one from the full Laplacian's
+    # entries (the dual edge -L_ij |e_ij| of every mesh edge between two cells, summed per
+    # cell pair): a zero diffusion time would hide it, so compare the solved fields with a
+    # reference built from the Laplacian here.
+    from scipy.sparse.linalg import spsolve
+
+    v, f, _ = synthetic.torus(n_major=48, n_minor=24)
+    adj = face_adjacency(f)
+    q = edge_curvature_tensors(v, adj.edges, dihedral_angles(v, f, adj), len(v))
+    mass = vertex_areas(v, f)
+    t, cell = 0.5 * 0.8 ** 2, 0.3
+    cells, m = heat._cells(v, f, cell)
+    lap = sp.coo_matrix(cotangent_laplacian(v, f))
+    between = (lap.row != lap.col) & (cells[lap.row] != cells[lap.col])
+    i, j = lap.row[between], lap.col[between]
+    flux = sp.csr_matrix((-lap.data[between] * np.linalg.norm(v[i] - v[j], axis=1),
+                          (cells[i], cells[j])), shape=(m, m)).tocoo()
+    cm = np.bincount(cells, weights=mass, minlength=m)
+    centre = np.stack([np.bincount(cells, weights=mass * v[:, k], minlength=m)
+                       for k in range(3)], axis=1) / cm[:, None]
+    conduct = sp.csr_matrix((flux.data / np.linalg.norm(centre[flux.row] - centre[flux.col],
+                                                        axis=1), (flux.row, flux.col)), (m, m))
+    system = sp.diags(cm) + t * (sp.diags(np.asarray(conduct.sum(axis=1)).ravel()) - conduct)
+    qc = np.stack([np.bincount(cells, weights=q[:, k], minlength=m) for k in range(6)], axis=1)
+    xc = spsolve(system.tocsc(), qc)
+    x = heat.coarse_heat_step(v, f, heat.corner_cotangents(v, f), q, mass, t, cell)
+    # Each vertex reads the Gaussian mean of its own and the neighbouring cells: at the
+    # cell holding most of a vertex's weight the two fields agree to the solver's tolerance.
+    near = (conduct + sp.identity(m, format="csr")).tocsr()
+    w = np.exp(-((v[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2) / cell ** 2) * cm
+    w = w * (near[cells].toarray() != 0)
+    reference = (w @ xc) / w.sum(axis=1, keepdims=True)
+    assert np.abs(x - reference).max() < 1e-4 * np.abs(reference).max()
+
+
+def test_face_signals_reuse_the_graphs_dihedral_angles():
+    # Two nearby spheres: the graph links them (NEAR links after the manifold edges), so
+    # its angle array is longer than the mesh's edges; its first part is theirs.
+    from meshlab_spectral.core import presets, stages
+    from meshlab_spectral.core.geometry import mesh_geometry
+    from meshlab_spectral.core.repair import prepare_mesh
+
+    a_v, a_f = synthetic.uv_sphere(1.0, 16, 24)
+    v0 = np.vstack([a_v, a_v + [2.01, 0, 0]])
+    f0 = np.vstack([a_f, a_f + len(a_v)])
+    prep = prepare_mesh(v0, f0, "two spheres")
+    params = presets.resolve_options("surface", {"proximity": 0.5})
+    v = prep.vertices * prep.scale
+    geometry = mesh_geometry(v, prep.faces, prep.adjacency, prep.areas, params, prep.n_components)
+    assert len(geometry.theta) > len(prep.adjacency.pairs)
+    zero = np.zeros(len(v))
+    own = stages.face_signals(v, prep.faces, prep.adjacency, prep.areas, prep.scale, zero, zero,
+                              params, geometry.scale)
+    shared = stages.face_signals(v, prep.faces, prep.adjacency, prep.areas, prep.scale, zero,
+                                 zero, params, geometry.scale, geometry.theta)
+    assert np.array_equal(own.shape_index, shared.shape_index, equal_nan=True)
+    assert np.array_equal(own.field_at(0.006, concave=True).vertex_tensor,
+                          shared.field_at(0.006, concave=True).vertex_tensor)

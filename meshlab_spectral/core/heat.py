@@ -18,6 +18,7 @@ Units: lengths in mesh units.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,13 +28,16 @@ from .chunks import by_rows
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats
 
-__all__ = ["vertex_areas", "cotangent_laplacian", "heat_step", "coarse_heat_step",
-           "EXACT_MAX_VERTICES"]
+__all__ = ["vertex_areas", "corner_cotangents", "cotangent_laplacian", "HeatOperator",
+           "heat_step", "coarse_heat_step", "EXACT_MAX_VERTICES", "CELL_FRACTION"]
 
 #: Up to this many vertices the heat step is solved exactly (sparse LU); above it on
 #: cells (:func:`coarse_heat_step`). Every development model and its re-triangulations
 #: (at most 89k vertices) is solved exactly.
 EXACT_MAX_VERTICES = 200_000
+
+#: The cells' side as a fraction of the averaging radius (:func:`coarse_heat_step`).
+CELL_FRACTION = 0.25
 
 
 def vertex_areas(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None) -> Floats:
@@ -47,57 +51,121 @@ def vertex_areas(vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None 
                                   minlength=v.shape[0]), np.float64)
 
 
-def cotangent_laplacian(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:
-    """The cotangent Laplacian ``L`` (positive semi-definite, rows sum to 0).
+def corner_cotangents(vertices: ArrayLike, faces: ArrayLike,
+                      areas: ArrayLike | None = None) -> Floats:
+    """The cotangent of every face's angle at each corner, clamped at 0.
 
-    ``L_ij = -(cot a_ij + cot b_ij) / 2`` for an edge ``ij`` with opposite
-    angles ``a_ij, b_ij``. Negative cotangents (obtuse angles) are set to 0 so
-    that one diffusion step never overshoots (every weight >= 0: a maximum
-    principle); that changes the operator only on badly shaped triangles.
+    Negative cotangents (obtuse angles) are set to 0 so that one diffusion step never
+    overshoots (every weight >= 0: a maximum principle); that changes the operator
+    only on badly shaped triangles. Degenerate faces get 0.
 
     Parameters
     ----------
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array
+    areas : (n_faces,) float array, optional, the faces' areas (twice the area is
+        ``|u x w|`` at every corner: one value per face instead of three cross products).
+
+    Returns
+    -------
+    (n_faces, 3) float64 array; column ``i`` is the angle at ``faces[:, i]``, opposite
+    the edge ``(faces[:, i + 1], faces[:, i + 2])``.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    # The three edge vectors of every face once (corner i to corner i + 1): the two
+    # sides at a corner are one of them and another one negated, exactly the
+    # differences v[b] - v[a] and v[c] - v[a] (negation is exact).
+    corner = [v[f[:, i]] for i in range(3)]
+    edge = [corner[(i + 1) % 3] - corner[i] for i in range(3)]
+    del corner
+    if areas is None:
+        twice = np.linalg.norm(np.cross(edge[0], -edge[2]), axis=1)
+    else:
+        twice = 2.0 * np.asarray(areas, np.float64)
+    cot = np.zeros((f.shape[0], 3))
+    fine = twice > 0
+    for i in range(3):
+        # cot = (u . w) / |u x w| at the corner between u and w (both leaving it).
+        dot = -np.einsum("ij,ij->i", edge[i], edge[(i + 2) % 3])
+        np.divide(dot, twice, out=cot[:, i], where=fine)
+    return np.maximum(cot, 0.0, out=cot)
+
+
+def cotangent_laplacian(vertices: ArrayLike, faces: ArrayLike,
+                        cotangents: ArrayLike | None = None) -> sp.csr_matrix:
+    """The cotangent Laplacian ``L`` (positive semi-definite, rows sum to 0).
+
+    ``L_ij = -(cot a_ij + cot b_ij) / 2`` for an edge ``ij`` with opposite
+    angles ``a_ij, b_ij``, the cotangents of :func:`corner_cotangents` (obtuse
+    angles count 0).
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array
+    cotangents : (n_faces, 3) float array, optional, :func:`corner_cotangents`.
 
     Returns
     -------
     (n_vertices, n_vertices) csr_matrix, float64.
     """
-    v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
-    n, m = v.shape[0], f.shape[0]
-    # The three edge vectors of every face once (corner i to corner i + 1): the two
-    # sides at a corner are one of them and another one negated, exactly the
-    # differences v[b] - v[a] and v[c] - v[a] (negation is exact). The entries are
-    # written in place, in index arrays of the matrix's own type, as (b, c), (c, b)
-    # per corner: the same matrix, bit for bit, at half the time of gathering six
-    # differences and concatenating lists (2.4M faces: 3.7 s -> 2.0 s).
-    corner = [v[f[:, i]] for i in range(3)]
-    edge = [corner[(i + 1) % 3] - corner[i] for i in range(3)]
-    del corner
+    n, m = np.asarray(vertices).shape[0], f.shape[0]
+    cot = corner_cotangents(vertices, f) if cotangents is None else np.asarray(cotangents)
+    # The entries written in place, in index arrays of the matrix's own type, as
+    # (b, c), (c, b) per corner (2.4M faces: 3.7 s -> 2.0 s against concatenated lists).
     index = np.int32 if n < np.iinfo(np.int32).max else np.int64
     rows, cols, vals = np.empty(6 * m, index), np.empty(6 * m, index), np.empty(6 * m)
     for i in range(3):
-        # Angle at corner a = f[:, i], opposite the edge (b, c).
-        u, w = edge[i], -edge[(i + 2) % 3]
-        cross = np.linalg.norm(np.cross(u, w), axis=1)
-        cot = (u * w).sum(axis=1) / np.maximum(cross, 1e-300)
-        cot = np.where(cross > 0, np.maximum(cot, 0.0), 0.0)
         b, c = f[:, (i + 1) % 3], f[:, (i + 2) % 3]
         there, back = slice(2 * i * m, (2 * i + 1) * m), slice((2 * i + 1) * m, (2 * i + 2) * m)
         rows[there], cols[there], rows[back], cols[back] = b, c, c, b
-        vals[there] = vals[back] = 0.5 * cot
+        vals[there] = vals[back] = 0.5 * cot[:, i]
     w = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
     return (sp.diags(np.asarray(w.sum(axis=1)).ravel()) - w).tocsr()
 
 
+class HeatOperator:
+    """What every heat step on one mesh shares, computed once when first needed: the
+    corner cotangents, the lumped mass and (for the exact step) the cotangent Laplacian.
+    The curvature at one radius, the bend at another and the thickness all read it.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) float array
+    faces : (n_faces, 3) int array
+    areas : (n_faces,) float array, optional, the faces' areas.
+    """
+
+    def __init__(self, vertices: ArrayLike, faces: ArrayLike, areas: ArrayLike | None = None):
+        self.vertices = np.asarray(vertices, np.float64)
+        self.faces = np.asarray(faces, np.int64)
+        self.areas = None if areas is None else np.asarray(areas, np.float64)
+
+    @functools.cached_property
+    def cotangents(self) -> Floats:
+        """(n_faces, 3) float64, :func:`corner_cotangents`."""
+        return corner_cotangents(self.vertices, self.faces, self.areas)
+
+    @functools.cached_property
+    def laplacian(self) -> sp.csr_matrix:
+        """(n_vertices, n_vertices) csr_matrix, :func:`cotangent_laplacian`."""
+        return cotangent_laplacian(self.vertices, self.faces, self.cotangents)
+
+    @functools.cached_property
+    def mass(self) -> Floats:
+        """(n_vertices,) float64, :func:`vertex_areas`."""
+        return vertex_areas(self.vertices, self.faces, self.areas)
+
+
 def heat_step(vertices: ArrayLike, faces: ArrayLike, q: ArrayLike, radius: float, *,
-              areas: ArrayLike | None = None, exact_max: int = EXACT_MAX_VERTICES,
-              laplacian: sp.spmatrix | None = None) -> Floats:
+              areas: ArrayLike | None = None, exact_max: int | None = None,
+              operator: HeatOperator | None = None) -> Floats:
     """The density of integrated quantities ``q`` averaged over ``radius``: one implicit
     heat step ``(M + t L) X = Q``, ``t = radius**2 / 2`` (exact up to ``exact_max``
-    vertices, else :func:`coarse_heat_step` on cells of a quarter of ``radius``).
+    vertices, else :func:`coarse_heat_step` on cells of :data:`CELL_FRACTION` of
+    ``radius``).
 
     Parameters
     ----------
@@ -107,8 +175,9 @@ def heat_step(vertices: ArrayLike, faces: ArrayLike, q: ArrayLike, radius: float
         density times :func:`vertex_areas`).
     radius : float > 0, mesh units.
     areas : (n_faces,) float array, optional.
-    exact_max : int, meshes of up to this many vertices get the exact step.
-    laplacian : (n_vertices, n_vertices) sparse, optional, :func:`cotangent_laplacian`.
+    exact_max : int, meshes of up to this many vertices get the exact step (default
+        :data:`EXACT_MAX_VERTICES`).
+    operator : HeatOperator, optional, the mesh's, shared with other fields.
 
     Returns
     -------
@@ -116,17 +185,16 @@ def heat_step(vertices: ArrayLike, faces: ArrayLike, q: ArrayLike, radius: float
     """
     from scipy.sparse.linalg import splu
 
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64)
-    mass = vertex_areas(v, f, areas)
+    op = HeatOperator(vertices, faces, areas) if operator is None else operator
+    v, f = op.vertices, op.faces
+    mass = op.mass
     t = 0.5 * float(radius) ** 2
-    # Unreferenced vertices have no mass: keep the system regular there.
-    m = np.where(mass > 0, mass, 1.0)
-    lap = cotangent_laplacian(v, f) if laplacian is None else laplacian
-    if v.shape[0] <= exact_max:
-        x = splu((sp.diags(m) + t * lap).tocsc()).solve(np.asarray(q, np.float64))
+    if v.shape[0] <= (EXACT_MAX_VERTICES if exact_max is None else exact_max):
+        # Unreferenced vertices have no mass: keep the system regular there.
+        m = np.where(mass > 0, mass, 1.0)
+        x = splu((sp.diags(m) + t * op.laplacian).tocsc()).solve(np.asarray(q, np.float64))
     else:
-        x = coarse_heat_step(v, f, lap, q, mass, t, 0.25 * float(radius))
+        x = coarse_heat_step(v, f, op.cotangents, q, mass, t, CELL_FRACTION * float(radius))
     x[mass <= 0] = 0.0
     return x
 
@@ -199,7 +267,7 @@ def _jacobi_cg(system, rhs, tol=1e-6, max_iter=1000):
                        f"(relative residual {float(np.sqrt((dots(r, r) / goal).max())) * tol:.2g})")
 
 
-def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatrix,
+def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, cotangents: ArrayLike,
                      q: ArrayLike, mass: ArrayLike, t: float, cell: float) -> Floats:
     """The heat step ``(M + t L) X = Q`` solved on cells of side ``cell``.
 
@@ -219,7 +287,7 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
     ----------
     vertices : (n_vertices, 3) float array
     faces : (n_faces, 3) int array
-    laplacian : (n_vertices, n_vertices) sparse, :func:`cotangent_laplacian`.
+    cotangents : (n_faces, 3) float array, :func:`corner_cotangents`.
     q : (n_vertices, k) float array, integrated quantities (:func:`edge_curvature_tensors`).
     mass : (n_vertices,) float array, :func:`vertex_areas`.
     t : float, diffusion time (length^2).
@@ -238,13 +306,23 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, laplacian: sp.spmatr
     cell_mass = np.bincount(cells, weights=mass, minlength=m)
     centre = np.stack([np.bincount(cells, weights=mass * v[:, k], minlength=m)
                        for k in range(3)], axis=1) / np.maximum(cell_mass, 1e-300)[:, None]
-    lap = sp.coo_matrix(laplacian)
-    cross = (lap.row != lap.col) & (cells[lap.row] != cells[lap.col])
-    i, j = lap.row[cross], lap.col[cross]
-    dual = -lap.data[cross] * np.linalg.norm(v[i] - v[j], axis=1)
-    # Both directions of every mesh edge are entries: each cell pair gets its sum once.
-    flux = sp.csr_matrix((dual, (cells[i], cells[j])), shape=(m, m))
-    flux.sum_duplicates()
+    # The conductance through each mesh edge that crosses between cells, from the faces'
+    # corners (never the full Laplacian: 2.4M faces, 2.8 s and 200 MB saved): a corner
+    # of cotangent c contributes c / 2 to the edge opposite it, times the edge's length.
+    f = np.asarray(faces, np.int64)
+    cot = np.asarray(cotangents, np.float64)
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        b, c = f[:, (k + 1) % 3], f[:, (k + 2) % 3]
+        cross = (cells[b] != cells[c]) & (cot[:, k] > 0)
+        b, c = b[cross], c[cross]
+        rows.append(cells[b])
+        cols.append(cells[c])
+        vals.append(0.5 * cot[cross, k] * np.linalg.norm(v[b] - v[c], axis=1))
+    # One direction per corner, then both: each cell pair's sum in either order.
+    one_way = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                            shape=(m, m))
+    flux = (one_way + one_way.T).tocsr()
     fc = flux.tocoo()
     gap = np.linalg.norm(centre[fc.row] - centre[fc.col], axis=1)
     conduct = sp.csr_matrix((fc.data / np.maximum(gap, 1e-300), (fc.row, fc.col)), shape=(m, m))

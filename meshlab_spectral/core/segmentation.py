@@ -363,7 +363,8 @@ def _segment(prep, k1, k2, n_segments, preset, params, seed, name, progress, fac
     watch.lap("checks")
     geometry = mesh_geometry(v, f, adj, areas, params, prep.n_components)
     watch.lap("graph")  # (links and dihedral angles: the graph's own inputs)
-    sig = face_signals(v, f, adj, areas, unit, k1, k2, params, geometry.scale)
+    sig = face_signals(v, f, adj, areas, unit, k1, k2, params, geometry.scale,
+                       geometry.theta)
     watch.lap("shape_index")
     weights, lengths, cell, by_area = link_weights(v, f, areas, geometry, sig, params,
                                                    diameters)

@@ -113,8 +113,8 @@ class FaceSignals(ShortRepr):
     total_area : float
     field_at : callable(fraction, concave=False) -> CurvatureField, the surface's
         curvature averaged over ``fraction * sqrt(total_area)`` (cached dihedral angles).
-    laplacian : callable() -> csr_matrix, the mesh's cotangent Laplacian, made once when
-        first asked (every fixed-scale field's heat step).
+    operator : :class:`.heat.HeatOperator`, the mesh's, shared by every fixed-scale
+        field's heat step (its parts are made when first asked).
     """
 
     shape_index: np.ndarray
@@ -123,27 +123,24 @@ class FaceSignals(ShortRepr):
     scale: float
     total_area: float
     field_at: Callable
-    laplacian: Callable
+    operator: heat.HeatOperator
 
 
-def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
+def face_signals(v, f, adj, areas, unit, k1, k2, params, scale, theta=None):
     """Shape index, curvedness and flatness per face (:class:`FaceSignals`).
 
     ``v``: the working vertices scaled by ``unit``; ``k1``, ``k2``: curvatures per
     working vertex in the input's units; ``scale``: the average radius
-    (:attr:`.geometry.MeshGeometry.scale`).
+    (:attr:`.geometry.MeshGeometry.scale`); ``theta``: the graph's dihedral angles
+    (:attr:`.geometry.MeshGeometry.theta`, the manifold edges of ``adj`` first, in
+    its order) when it has them, else None.
     """
 
     # Curvatures (1 / length) in the units of the scaled mesh.
     k1, k2 = shp.sort_principal_curvatures(k1 / unit, k2 / unit)
     total_area = float(areas.sum())
-    theta_edges = lap = normals = None
-
-    def laplacian():
-        nonlocal lap
-        if lap is None:
-            lap = heat.cotangent_laplacian(v, f)  # one operator for every field
-        return lap
+    theta_edges = normals = None
+    operator = heat.HeatOperator(v, f, areas)  # one operator for every field (built lazily)
 
     def field_at(fraction, concave=False):
         # The curvature of the surface at a fixed scale (a fraction of
@@ -153,10 +150,13 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
         nonlocal theta_edges, normals
         if theta_edges is None:
             normals = dg.face_normals(v, f)
-            theta_edges = dg.dihedral_angles(v, f, adj, normals=normals)
+            # The graph's links start with adj's manifold edges, in its order: their
+            # angles are these (the same normals and centroids), 0.7 s at 2.4M faces.
+            theta_edges = (theta[:adj.pairs.shape[0]] if theta is not None
+                           else dg.dihedral_angles(v, f, adj, normals=normals))
         angles = np.minimum(theta_edges, 0.0) if concave else theta_edges
         return ss.surface_curvature(v, f, adj.edges, angles, fraction * np.sqrt(total_area),
-                                    areas=areas, laplacian=laplacian(), normals=normals)
+                                    areas=areas, operator=operator, normals=normals)
 
     if params["curvature_scale"]:
         field = field_at(params["curvature_scale"])
@@ -168,7 +168,7 @@ def face_signals(v, f, adj, areas, unit, k1, k2, params, scale):
     si = shp.shape_index(fk1, fk2)
     si[flat] = np.nan
     return FaceSignals(shape_index=si, curvedness=curv, flat=flat, scale=scale,
-                       total_area=total_area, field_at=field_at, laplacian=laplacian)
+                       total_area=total_area, field_at=field_at, operator=operator)
 
 
 @dataclass(frozen=True, repr=False)
@@ -234,7 +234,7 @@ def link_weights(v, f, areas, geometry, signals, params, diameters=None):
         w = w * wt.thickness_factor(v, f, links.pairs, diameters,
                                     params["thickness_scale"] * np.sqrt(total_area),
                                     params["thickness"], areas=areas,
-                                    laplacian=signals.laplacian())
+                                    operator=signals.operator)
     # The plain length of every link, in the weights' unit: each split's cut
     # length and crease strength (the mean similarity factor along the cut).
     return w, np.maximum(links.lengths / length_unit, 1e-300), cell, by_area

@@ -38,8 +38,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from .heat import EXACT_MAX_VERTICES, heat_step
+from .heat import HeatOperator, heat_step
 from .reprs import ShortRepr
 
 if TYPE_CHECKING:
@@ -189,8 +188,8 @@ def _tangent_eigenvalues(x, normals):
 def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
                       angles: ArrayLike, radius: float, *,
                       areas: ArrayLike | None = None, normals: ArrayLike | None = None,
-                      exact_max: int = EXACT_MAX_VERTICES,
-                      laplacian: sp.spmatrix | None = None) -> CurvatureField:
+                      exact_max: int | None = None,
+                      operator: HeatOperator | None = None) -> CurvatureField:
     """Principal curvatures of the surface averaged over a fixed geodesic radius.
 
     Parameters
@@ -205,9 +204,10 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     areas : (n_faces,) float array, optional.
     normals : (n_faces, 3) float array of unit normals, optional.
     exact_max : int, meshes of up to this many vertices get the exact heat step,
-        larger ones :func:`.heat.coarse_heat_step` on cells of a quarter of ``radius``.
-    laplacian : (n_vertices, n_vertices) sparse, optional, the mesh's
-        :func:`.heat.cotangent_laplacian` when the caller has it already.
+        larger ones :func:`.heat.coarse_heat_step` on cells of a quarter of ``radius``
+        (default :data:`.heat.EXACT_MAX_VERTICES`).
+    operator : :class:`.heat.HeatOperator`, optional, the mesh's, when the caller
+        shares it with other fields.
 
     Returns
     -------
@@ -216,6 +216,6 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     q = edge_curvature_tensors(v, edges, angles, v.shape[0])
-    x = heat_step(v, f, q, radius, areas=areas, exact_max=exact_max, laplacian=laplacian)
+    x = heat_step(v, f, q, radius, areas=areas, exact_max=exact_max, operator=operator)
     return CurvatureField(vertex_tensor=x, radius=float(radius), vertices=v, faces=f,
                           normals=None if normals is None else np.asarray(normals, np.float64))

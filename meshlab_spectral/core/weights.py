@@ -100,7 +100,7 @@ def band_strength(curvedness, pairs, scale, ramp):
 
 
 def thickness_factor(vertices, faces, pairs, thickness, radius, strength, areas=None,
-                     laplacian=None):
+                     operator=None):
     """How little the surface's thickness changes across each link: a factor in (0, 1].
 
     Where a leg, an arm or a handle leaves a body the surface's thickness (its shape
@@ -125,7 +125,7 @@ def thickness_factor(vertices, faces, pairs, thickness, radius, strength, areas=
     radius : float > 0, the averaging radius (length).
     strength : float >= 0; 0 gives 1 everywhere.
     areas : (n_faces,) float array, optional.
-    laplacian : sparse, optional, the mesh's :func:`.heat.cotangent_laplacian`.
+    operator : :class:`.heat.HeatOperator`, optional, the mesh's, shared with other fields.
 
     Returns
     -------
@@ -147,14 +147,14 @@ def thickness_factor(vertices, faces, pairs, thickness, radius, strength, areas=
     mass = vertex_areas(v, f, areas)
     if np.all(ok | (mass <= 0)):  # (unreferenced vertices have none, and no weight)
         field = heat_step(v, f, (mass * log_s)[:, None], radius, areas=areas,
-                          laplacian=laplacian)[:, 0]
+                          operator=operator)[:, 0]
     else:
         # Missing diameters (rays that left through a hole of an open scan) are not thin
         # places: average the known ones alone (a normalised heat step: the known values'
         # mass diffused beside them), so a hole makes no boundary.
         known = mass * ok
         both = heat_step(v, f, np.stack([known * log_s, known], axis=1), radius,
-                         areas=areas, laplacian=laplacian)
+                         areas=areas, operator=operator)
         reached = both[:, 1] > 1e-9
         field = np.where(reached, both[:, 0] / np.where(reached, both[:, 1], 1.0),
                          float(np.average(log_s[ok], weights=mass[ok] + 1e-300)))
