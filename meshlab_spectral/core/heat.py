@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-from .chunks import by_rows
+from .chunks import ROWS_PER_BLOCK, by_rows
 
 if TYPE_CHECKING:
     from .._types import ArrayLike, Floats
@@ -73,23 +73,26 @@ def corner_cotangents(vertices: ArrayLike, faces: ArrayLike,
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
-    # The three edge vectors of every face once (corner i to corner i + 1): the two
-    # sides at a corner are one of them and another one negated, exactly the
-    # differences v[b] - v[a] and v[c] - v[a] (negation is exact).
-    corner = [v[f[:, i]] for i in range(3)]
-    edge = [corner[(i + 1) % 3] - corner[i] for i in range(3)]
-    del corner
-    if areas is None:
-        twice = np.linalg.norm(np.cross(edge[0], -edge[2]), axis=1)
-    else:
-        twice = 2.0 * np.asarray(areas, np.float64)
-    cot = np.zeros((f.shape[0], 3))
-    fine = twice > 0
-    for i in range(3):
-        # cot = (u . w) / |u x w| at the corner between u and w (both leaving it).
-        dot = -np.einsum("ij,ij->i", edge[i], edge[(i + 2) % 3])
-        np.divide(dot, twice, out=cot[:, i], where=fine)
-    return np.maximum(cot, 0.0, out=cot)
+    a = None if areas is None else np.asarray(areas, np.float64)
+
+    def block(rows):
+        # The three edge vectors of every face once (corner i to corner i + 1): the two
+        # sides at a corner are one of them and another one negated, exactly the
+        # differences v[b] - v[a] and v[c] - v[a] (negation is exact). A block of faces
+        # at a time: the gathers stay small (2.4M faces: 331 -> 60 MiB at the peak).
+        corner = [v[f[rows, i]] for i in range(3)]
+        edge = [corner[(i + 1) % 3] - corner[i] for i in range(3)]
+        twice = (np.linalg.norm(np.cross(edge[0], -edge[2]), axis=1) if a is None
+                 else 2.0 * a[rows])
+        cot = np.zeros((twice.shape[0], 3))
+        fine = twice > 0
+        for i in range(3):
+            # cot = (u . w) / |u x w| at the corner between u and w (both leaving it).
+            dot = -np.einsum("ij,ij->i", edge[i], edge[(i + 2) % 3])
+            np.divide(dot, twice, out=cot[:, i], where=fine)
+        return np.maximum(cot, 0.0, out=cot)
+
+    return by_rows(block, f.shape[0])
 
 
 def cotangent_laplacian(vertices: ArrayLike, faces: ArrayLike,
@@ -211,12 +214,17 @@ def _cells(vertices, faces, cell):
     span = key.max(axis=0) + 1
     cube = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2],
                      return_inverse=True)[1].ravel()
+    # (Vertex ids as int32 where they fit: the three edge lists are most of the memory.)
     f = np.asarray(faces, np.int64)
+    f = f.astype(np.int32) if n < np.iinfo(np.int32).max else f
     a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
     b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    del f
     inside = cube[a] == cube[b]
-    graph = sp.coo_matrix((np.ones(int(inside.sum()), np.int8), (a[inside], b[inside])),
-                          shape=(n, n))
+    a, b = a[inside], b[inside]
+    del inside
+    graph = sp.coo_matrix((np.ones(a.size, np.int8), (a, b)), shape=(n, n))
+    del a, b
     m, cells = connected_components(graph, directed=False)
     return cells.astype(np.int64), int(m)
 
@@ -267,6 +275,41 @@ def _jacobi_cg(system, rhs, tol=1e-6, max_iter=1000):
                        f"(relative residual {float(np.sqrt((dots(r, r) / goal).max())) * tol:.2g})")
 
 
+def _conductances(v, faces, cotangents, cells, m, centre):
+    """(m, m) csr_matrix: how well each pair of cells conducts, the summed dual edges of
+    the mesh edges between them over the distance between their centroids."""
+    # The conductance through each mesh edge that crosses between cells, from the faces'
+    # corners (never the full Laplacian, which only the exact step needs): a corner of
+    # cotangent c contributes c / 2 to the edge opposite it, times the edge's length.
+    f = np.asarray(faces, np.int64)
+    cot = np.asarray(cotangents, np.float64)
+    # (Cell ids as int32 where they fit, and every temporary dropped once used: with the
+    # others below, the bend field's step at 2.4M faces peaks 281 MiB above its inputs,
+    # not 722; tracemalloc.)
+    ids = cells.astype(np.int32) if m < np.iinfo(np.int32).max else cells
+    crossing = [(ids[f[:, (k + 1) % 3]] != ids[f[:, (k + 2) % 3]]) & (cot[:, k] > 0)
+                for k in range(3)]
+    total = sum(int(c.sum()) for c in crossing)
+    rows, cols, vals = np.empty(total, ids.dtype), np.empty(total, ids.dtype), np.empty(total)
+    at = 0
+    for k, cross in enumerate(crossing):
+        b, c = f[cross, (k + 1) % 3], f[cross, (k + 2) % 3]
+        end = at + b.size
+        rows[at:end], cols[at:end] = ids[b], ids[c]
+        vals[at:end] = 0.5 * cot[cross, k] * np.linalg.norm(v[b] - v[c], axis=1)
+        at = end
+    del crossing, b, c
+    # One direction per corner, then both: each cell pair's sum in either order.
+    one_way = sp.csr_matrix((vals, (rows, cols)), shape=(m, m))
+    del rows, cols, vals
+    fc = (one_way + one_way.T).tocoo()
+    del one_way
+    gap = np.linalg.norm(centre[fc.row] - centre[fc.col], axis=1)
+    conduct = sp.csr_matrix((fc.data / np.maximum(gap, 1e-300), (fc.row, fc.col)), shape=(m, m))
+    del fc, gap
+    return conduct
+
+
 def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, cotangents: ArrayLike,
                      q: ArrayLike, mass: ArrayLike, t: float, cell: float) -> Floats:
     """The heat step ``(M + t L) X = Q`` solved on cells of side ``cell``.
@@ -306,28 +349,10 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, cotangents: ArrayLik
     cell_mass = np.bincount(cells, weights=mass, minlength=m)
     centre = np.stack([np.bincount(cells, weights=mass * v[:, k], minlength=m)
                        for k in range(3)], axis=1) / np.maximum(cell_mass, 1e-300)[:, None]
-    # The conductance through each mesh edge that crosses between cells, from the faces'
-    # corners (never the full Laplacian: 2.4M faces, 2.8 s and 200 MB saved): a corner
-    # of cotangent c contributes c / 2 to the edge opposite it, times the edge's length.
-    f = np.asarray(faces, np.int64)
-    cot = np.asarray(cotangents, np.float64)
-    rows, cols, vals = [], [], []
-    for k in range(3):
-        b, c = f[:, (k + 1) % 3], f[:, (k + 2) % 3]
-        cross = (cells[b] != cells[c]) & (cot[:, k] > 0)
-        b, c = b[cross], c[cross]
-        rows.append(cells[b])
-        cols.append(cells[c])
-        vals.append(0.5 * cot[cross, k] * np.linalg.norm(v[b] - v[c], axis=1))
-    # One direction per corner, then both: each cell pair's sum in either order.
-    one_way = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                            shape=(m, m))
-    flux = (one_way + one_way.T).tocsr()
-    fc = flux.tocoo()
-    gap = np.linalg.norm(centre[fc.row] - centre[fc.col], axis=1)
-    conduct = sp.csr_matrix((fc.data / np.maximum(gap, 1e-300), (fc.row, fc.col)), shape=(m, m))
+    conduct = _conductances(v, faces, cotangents, cells, m, centre)
     coarse_lap = sp.diags(np.asarray(conduct.sum(axis=1)).ravel()) - conduct
     system = (sp.diags(np.where(cell_mass > 0, cell_mass, 1.0)) + t * coarse_lap).tocsr()
+    del coarse_lap
     qc = np.stack([np.bincount(cells, weights=q[:, k], minlength=m)
                    for k in range(q.shape[1])], axis=1)
     # The cells renumbered along the surface (reverse Cuthill-McKee) for the solve: the
@@ -336,7 +361,9 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, cotangents: ArrayLik
     # components come numbered in vertex order, which subdivision and scans scatter).
     along = reverse_cuthill_mckee(system, symmetric_mode=True)
     xc = np.empty_like(qc)
-    xc[along] = _jacobi_cg(system[along][:, along], qc[along])
+    system = system[along][:, along]
+    xc[along] = _jacobi_cg(system, qc[along])
+    del system, qc
     near = (conduct + sp.identity(m, format="csr")).tocsr()
     near.sort_indices()
 
@@ -357,4 +384,6 @@ def coarse_heat_step(vertices: ArrayLike, faces: ArrayLike, cotangents: ArrayLik
         total = np.asarray(weights.sum(axis=1)).ravel()
         return (weights @ xc) / np.maximum(total, 1e-300)[:, None]
 
-    return by_rows(smooth, v.shape[0])
+    # (Each vertex row has one entry per nearby cell, about ten: a quarter of the usual
+    # block keeps the gathers small.)
+    return by_rows(smooth, v.shape[0], ROWS_PER_BLOCK // 4)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from .chunks import by_rows
 from .heat import HeatOperator, heat_step
 from .reprs import ShortRepr
 
@@ -83,8 +84,10 @@ class CurvatureField(ShortRepr):
             nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
             nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
         x = self.vertex_tensor  # the mean of the corners, without an (n_faces, 3, 6) copy
-        return _tangent_eigenvalues((x[f[:, 0]] + x[f[:, 1]] + x[f[:, 2]]) / 3,
-                                    np.asarray(nrm, np.float64))
+        nrm = np.asarray(nrm, np.float64)
+        both = by_rows(lambda rows: np.stack(_tangent_eigenvalues(
+            (x[f[rows, 0]] + x[f[rows, 1]] + x[f[rows, 2]]) / 3, nrm[rows]), axis=1), f.shape[0])
+        return np.ascontiguousarray(both[:, 0]), np.ascontiguousarray(both[:, 1])
 
     @property
     def k1(self) -> Floats:
@@ -116,13 +119,19 @@ class CurvatureField(ShortRepr):
         e = np.asarray(edges, np.int64)
         if e.size == 0:
             return np.zeros(0)
-        d = v[e[:, 1]] - v[e[:, 0]]
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-        x = 0.5 * (self.vertex_tensor[e[:, 0]] + self.vertex_tensor[e[:, 1]])
-        quad = (x[:, 0] * d[:, 0] ** 2 + x[:, 1] * d[:, 1] ** 2 + x[:, 2] * d[:, 2] ** 2
-                + 2 * (x[:, 3] * d[:, 0] * d[:, 1] + x[:, 4] * d[:, 0] * d[:, 2]
-                       + x[:, 5] * d[:, 1] * d[:, 2]))
-        return quad * np.sqrt(2.0) * self.radius
+
+        def block(rows):
+            # A block of edges at a time (3.6M edges at 2.4M faces: the (n, 6) gathers
+            # peaked 469 MiB).
+            d = v[e[rows, 1]] - v[e[rows, 0]]
+            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+            x = 0.5 * (self.vertex_tensor[e[rows, 0]] + self.vertex_tensor[e[rows, 1]])
+            quad = (x[:, 0] * d[:, 0] ** 2 + x[:, 1] * d[:, 1] ** 2 + x[:, 2] * d[:, 2] ** 2
+                    + 2 * (x[:, 3] * d[:, 0] * d[:, 1] + x[:, 4] * d[:, 0] * d[:, 2]
+                           + x[:, 5] * d[:, 1] * d[:, 2]))
+            return quad * np.sqrt(2.0) * self.radius
+
+        return by_rows(block, e.shape[0])
 
 
 def edge_curvature_tensors(vertices: ArrayLike, edges: ArrayLike, angles: ArrayLike,
