@@ -124,3 +124,57 @@ def test_a_one_part_result_names_the_significance_it_failed():
     assert said and "raise -o max_significance" in hint, hint
     assert float(said.group(1)) == pytest.approx(expected, rel=2e-3)
     assert expected > float(said.group(2)) == RULE["max_significance"]
+
+
+def test_ranked_sweeps_follow_the_rank_not_the_ratio():
+    # Three cliques, A (4 nodes) - B (12) - C (12), joined by one link each: A-B of
+    # weight 0.005, B-C of weight 0.2. One column orders A, B, C: its best cut cuts A off
+    # (0.005 / vol A = 0.005 / 12.005). The other orders C, A, B: A sits between C and B,
+    # so its best cut cuts C off (0.2 / 132.2, higher). By ratio the A cut comes first; a
+    # rank preferring the larger smaller side puts the C cut first.
+    import scipy.sparse as sp
+
+    from meshlab_spectral.core.bisection import _ranked_sweeps
+    from meshlab_spectral.core.cheeger import sweep_graph
+
+    sizes, blocks = (4, 12, 12), []
+    start = np.cumsum((0,) + sizes)
+    for a, b in zip(start[:-1], start[1:]):
+        i, j = np.meshgrid(np.arange(a, b), np.arange(a, b))
+        keep = i != j
+        blocks.append((i[keep], j[keep], np.ones(keep.sum())))
+    i = np.concatenate([b[0] for b in blocks] + [[3, 4, 15, 16]])
+    j = np.concatenate([b[1] for b in blocks] + [[4, 3, 16, 15]])
+    w = np.concatenate([b[2] for b in blocks] + [[0.005, 0.005, 0.2, 0.2]])
+    adj = sp.csr_matrix((w, (i, j)), shape=(28, 28))
+    graph = sweep_graph(adj, None)
+    a_first = np.repeat([0.0, 1.0, 2.0], sizes) + np.arange(28) * 1e-3
+    c_first = np.repeat([1.0, 2.0, 0.0], sizes) + np.arange(28) * 1e-3
+    by_ratio = _ranked_sweeps(graph, [c_first, a_first], 1.0, 1, None, 0.0, 0.0)
+    assert by_ratio[0][1] is a_first and by_ratio[0][0].mask.sum() == 4
+    assert by_ratio[0][0].ratio == pytest.approx(0.005 / 12.005)
+    assert by_ratio[1][0].ratio == pytest.approx(0.2 / 132.2)
+    assert by_ratio[1][0].mask[16:].all() and not by_ratio[1][0].mask[:16].any()
+    larger_side = _ranked_sweeps(graph, [a_first, c_first], 1.0, 1, None, 0.0, 0.0,
+                                 rank=lambda s: -min(s.mask.sum(), (~s.mask).sum()))
+    assert larger_side[0][1] is c_first and larger_side[1][1] is a_first
+
+
+def test_ranking_by_significance_with_zero_exponents_is_ranking_by_ratio(sample_path):
+    # rank_exponents (0, 0): ratio * crease^0 * share^0 is the ratio, between parts and
+    # between a part's columns: the hierarchy of split_order="cheeger" without near-ties.
+    plain = segment_meshset(sample_path, 8, "surface", near_tie=0.0)
+    ranked = segment_meshset(sample_path, 8, "surface", near_tie=0.0,
+                             split_order="significance", rank_exponents=(0.0, 0.0))
+    assert np.array_equal(plain.labels, ranked.labels)
+    # A strong preference for large sides changes which cuts come first.
+    large = segment_meshset(sample_path, 8, "surface", split_order="significance",
+                            rank_exponents=(0.0, 2.0))
+    total = large.hierarchy.nodes[0].area
+    first = [min(s.areas) / total for s in plain.hierarchy.splits[:3]]
+    assert min(min(s.areas) / total for s in large.hierarchy.splits[:3]) > min(first)
+
+
+def test_ranking_by_significance_needs_its_exponents(sample_path):
+    with pytest.raises(ParameterError, match="rank_exponents"):
+        segment_meshset(sample_path, 4, "surface", split_order="significance")

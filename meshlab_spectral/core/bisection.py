@@ -19,7 +19,7 @@ from .cheeger import cheeger_ratio, cheeger_sweep, cut_weight, sweep_graph
 from .spectral import fiedler_vector, normalize_rows, spectral_embedding
 from .reprs import ShortRepr
 
-__all__ = ["Candidate", "CutRule", "best_cut"]
+__all__ = ["Candidate", "CutRule", "best_cut", "significance_of"]
 
 
 @dataclass(repr=False)
@@ -51,6 +51,33 @@ class Candidate(ShortRepr):
 NO_CUT = Candidate(None, np.inf, np.inf, 0.0, "none")
 
 
+def significance_of(score, crease, share, exponents):
+    """How clearly a cut marks a part (lower: clearer), the automatic mode's statistic
+    with ``significance``: ``score * crease**c * share**(-s)``.
+
+    Parameters
+    ----------
+    score : float, the cut's ``ratio * sqrt(size)`` (:class:`~.hierarchy.Split`).
+    crease : float, the mean similarity factor along the cut (1 through smooth surface,
+        near 0 along a concave crease or a saddle); NaN (no lengths) reads as 1.
+    share : float in (0, 1], the smaller side's share of the whole surface's area.
+    exponents : (c, s), floats >= 0.
+
+    Returns
+    -------
+    float >= 0.
+
+    A thin part is cheap to cut anywhere (a cylinder of radius r and length H cut
+    across its middle scores about ``2 sqrt(2 pi r / H)``), so by the score alone a
+    table's leg cut again looks like a part; a person's boundary follows a crease
+    (``crease**c`` lowers the value along one) and a small piece is a part less often
+    than a large one (``share**-s`` raises it for a small side).
+    """
+    c, s = exponents
+    crease = 1.0 if not np.isfinite(crease) else max(float(crease), 0.0)
+    return float(score) * crease ** c * max(float(share), 1e-12) ** (-s)
+
+
 @dataclass
 class CutRule:
     """How one leaf is cut: the spectral sweep and the limits on its sides.
@@ -72,8 +99,9 @@ class CutRule:
     forced_balance: float | None = None
     near_tie: float = 0.0
     directions: int = 0
+    significance: tuple | None = None
 
-    def candidate(self, sub, area, volume, size, mass, timer):
+    def candidate(self, sub, area, volume, size, mass, timer, lengths=None, total_area=None):
         """The candidate cut of one connected leaf.
 
         Parameters
@@ -82,11 +110,25 @@ class CutRule:
         area, size : (n,) arrays of the leaf's nodes (size: faces or area fraction).
         volume, mass : (n,) arrays or None (weighted degree).
         timer : list [wall, cpu] the eigensolve time is added to.
+        lengths : (n, n) csr_matrix or None, the links' plain lengths, and total_area :
+            float, the whole surface's: with ``significance`` the columns' cuts are
+            ranked by :func:`significance_of` instead of their ratio.
         """
         leaf_size = float(size.sum())
         if leaf_size < 2 * self.min_size:
             return NO_CUT
         min_side = max(1, int(np.ceil(self.min_size * area.size / leaf_size)))
+        leaf_area = float(area.sum())
+        whole = leaf_area if total_area is None else float(total_area)
+
+        def by_significance(sweep):
+            length = cut_weight(lengths, sweep.mask)
+            side = float(area[sweep.mask].sum())
+            return significance_of(sweep.ratio, sweep.cut / length if length > 0 else 0.0,
+                                   min(side, leaf_area - side) / whole, self.significance)
+
+        rank = by_significance if self.significance is not None and lengths is not None \
+            else None
         t_wall, t_cpu = time.perf_counter(), time.process_time()
         mask, ratio, cut, _, forced = best_cut(
             sub, n_vectors=self.n_vectors, solver=self.solver, seed=self.seed, volume=volume,
@@ -95,7 +137,7 @@ class CutRule:
             forced_ratio=self.forced_score / np.sqrt(leaf_size),
             forced_balance=self.forced_balance, mass=mass, near_tie=self.near_tie,
             directions=self.directions, size=size,
-            min_size=self.min_size)
+            min_size=self.min_size, rank=rank)
         timer[0] += time.perf_counter() - t_wall
         timer[1] += time.process_time() - t_cpu
         small = min(size[mask].sum(), size[~mask].sum())
@@ -154,12 +196,16 @@ def sweep_directions(count, dim):
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def _ranked_sweeps(graph, columns, balance, min_side, size, min_size, near_tie):
+def _ranked_sweeps(graph, columns, balance, min_side, size, min_size, near_tie, rank=None):
     """Every column's best sweep cut with its column, in the order they are preferred:
     lowest ratio first (the first column of equal ratios), or with ``near_tie`` the
-    tied cut with the largest smaller side first."""
+    tied cut with the largest smaller side first; with ``rank`` (callable(SweepCut) ->
+    float) the lowest rank first."""
     found = [(cheeger_sweep(graph, y, min_side=min_side, balance=balance, size=size,
                             min_size=min_size), y) for y in columns]
+    if rank is not None:
+        keys = [rank(sweep) if np.isfinite(sweep.ratio) else np.inf for sweep, _ in found]
+        return [found[i] for i in sorted(range(len(found)), key=lambda i: (keys[i], i))]
     order = sorted(range(len(found)), key=lambda i: (found[i][0].ratio, i))
     lowest = found[order[0]][0].ratio
     if near_tie and np.isfinite(lowest):
@@ -202,7 +248,7 @@ def first_valid(sweeps, connect, size=None, min_size=0.0):
 def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area=None,
              min_side=1, multi_sweep=False, initial=None, normalize=True, balance=1.0,
              forced_ratio=np.inf, forced_balance=None, mass=None, near_tie=0.0, directions=0,
-             size=None, min_size=0.0):
+             size=None, min_size=0.0, rank=None):
     """Best 2-way normalized Cheeger cut of a connected graph.
 
     Parameters
@@ -238,6 +284,8 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
     size : (n,) float array, optional, and min_size : float
         Neither side of a swept cut may weigh less than ``min_size`` in
         ``size`` (faces, or area), on top of ``min_side`` nodes.
+    rank : callable(SweepCut) -> float, optional: the columns' cuts are preferred by
+        the lowest rank instead of the lowest ratio (``near_tie`` not read).
 
     Returns
     -------
@@ -269,13 +317,15 @@ def best_cut(adjacency, *, n_vectors=2, solver="auto", seed=0, volume=None, area
         return sweep_mask if mask.all() or not mask.any() else mask
 
     def choose(p):
-        sweeps = _ranked_sweeps(graph, columns, p, min_side, size, min_size, near_tie)
-        return first_valid(sweeps, connected, size, min_size)
+        sweeps = _ranked_sweeps(graph, columns, p, min_side, size, min_size, near_tie, rank)
+        return first_valid(sweeps, connected, size, min_size), min(s.ratio for s, _ in sweeps)
 
-    sweep, y, mask = choose(balance)
-    forced = forced_balance is not None and sweep.ratio > forced_ratio
+    (sweep, y, mask), lowest = choose(balance)
+    # Forced when no column has a natural boundary (ranked by ratio, the chosen cut's).
+    forced = forced_balance is not None and (sweep.ratio if rank is None else lowest) \
+        > forced_ratio
     if forced:
-        sweep, y, mask = choose(forced_balance)
+        (sweep, y, mask), _ = choose(forced_balance)
     if mask is sweep.mask and not forced:
         return mask, sweep.ratio, sweep.cut, y, forced
     return (mask, cheeger_ratio(adjacency, mask, volume, balance), cut_weight(adjacency, mask),

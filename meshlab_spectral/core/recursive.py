@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     from .._types import ArrayLike, Progress, SparseMatrix
 
 
-from .bisection import Candidate, CutRule, NO_CUT
+from .bisection import Candidate, CutRule, NO_CUT, significance_of
 from .hierarchy import Hierarchy, HierarchyNode, Split
 
 __all__ = ["Frontier", "recursive_bisection", "significance_of", "Natural"]
@@ -108,14 +108,16 @@ class Frontier:
                 c = Candidate(comp == int(np.argmax(piece_area)), 0.0, 0.0, 0.0, "component",
                               length=0.0, crease=0.0)
             else:
+                lengths = None if self.lengths is None else self.lengths[idx][:, idx]
                 c = self.rule.candidate(sub, self.area[idx],
                                         None if self.volume is None else self.volume[idx],
                                         self.size[idx],
                                         None if self.mass is None else self.mass[idx],
-                                        self.hierarchy.solve_seconds)
+                                        self.hierarchy.solve_seconds, lengths=lengths,
+                                        total_area=self.hierarchy.nodes[0].area)
                 mask = c.mask if c.mask is not None else c.fallback
-                if self.lengths is not None and mask is not None:
-                    c.length = cut_weight(self.lengths[idx][:, idx], mask)
+                if lengths is not None and mask is not None:
+                    c.length = cut_weight(lengths, mask)
                     c.crease = c.cut / c.length if c.length > 0 else 0.0
         self._cands[leaf] = c
         return c
@@ -160,7 +162,7 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
                         one_hierarchy: bool = False, stop_rule: str = "skip",
                         near_tie: float = 0.0, directions: int = 0,
                         significance: tuple | None = None, max_significance: float = np.inf,
-                        ) -> Hierarchy:
+                        rank_exponents: tuple | None = None) -> Hierarchy:
     """Segment a graph by repeated 2-way Cheeger cuts.
 
     Parameters
@@ -212,6 +214,8 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
         ``near_tie`` of the cheapest, the one with the largest smaller side goes first.
     significance, max_significance : exponents ``(c, s)`` and threshold of the automatic
         mode's rule by :func:`significance_of` (:class:`Natural`); None: ``max_score``.
+    rank_exponents : exponents ``(c, s)`` of :func:`significance_of` that rank the cuts
+        with ``split_order="significance"``: between leaves and between a leaf's columns.
 
     Returns
     -------
@@ -221,17 +225,15 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     n = a.shape[0]
     area = np.ones(n) if area is None else np.asarray(area, np.float64)
     nf = np.ones(n, np.int64) if node_faces is None else np.asarray(node_faces, np.int64)
-    if split_order not in ("faces", "area", "cheeger"):
-        raise ParameterError(f"split_order must be 'faces', 'area' or 'cheeger', got {split_order!r}")
-    if n_segments is not None and not 1 <= n_segments <= n:
-        raise ParameterError(f"n_segments={n_segments} must be between 1 and the number of faces ({n})")
+    _check_request(split_order, rank_exponents, lengths, n_segments, n)
     rule = CutRule(n_vectors=n_vectors, solver=solver, seed=seed, multi_sweep=multi_sweep,
                    normalize=normalize, balance=balance,
                    min_size=min_faces if min_size is None else min_size,
                    forced_score=forced_score,
                    forced_balance=forced_balance if n_segments is not None or one_hierarchy
                    else None, near_tie=near_tie,
-                   directions=directions)
+                   directions=directions,
+                   significance=rank_exponents if split_order == "significance" else None)
     vol = node_volume(a, volume) if volume is not None else None
     front = Frontier(a, area, vol, nf, rule,
                      size=None if size is None else np.asarray(size, np.float64),
@@ -247,31 +249,16 @@ def recursive_bisection(adjacency: SparseMatrix, n_segments: int | None = None, 
     return front.hierarchy
 
 
-def significance_of(score, crease, share, exponents):
-    """How clearly a cut marks a part (lower: clearer), the automatic mode's statistic
-    with ``significance``: ``score * crease**c * share**(-s)``.
-
-    Parameters
-    ----------
-    score : float, the cut's ``ratio * sqrt(size)`` (:class:`~.hierarchy.Split`).
-    crease : float, the mean similarity factor along the cut (1 through smooth surface,
-        near 0 along a concave crease or a saddle); NaN (no lengths) reads as 1.
-    share : float in (0, 1], the smaller side's share of the whole surface's area.
-    exponents : (c, s), floats >= 0.
-
-    Returns
-    -------
-    float >= 0.
-
-    A thin part is cheap to cut anywhere (a cylinder of radius r and length H cut
-    across its middle scores about ``2 sqrt(2 pi r / H)``), so by the score alone a
-    table's leg cut again looks like a part; a person's boundary follows a crease
-    (``crease**c`` lowers the value along one) and a small piece is a part less often
-    than a large one (``share**-s`` raises it for a small side).
-    """
-    c, s = exponents
-    crease = 1.0 if not np.isfinite(crease) else max(float(crease), 0.0)
-    return float(score) * crease ** c * max(float(share), 1e-12) ** (-s)
+def _check_request(split_order, rank_exponents, lengths, n_segments, n):
+    """ParameterError for an order or a count :func:`recursive_bisection` cannot serve."""
+    if split_order not in ("faces", "area", "cheeger", "significance"):
+        raise ParameterError("split_order must be 'faces', 'area', 'cheeger' or 'significance', "
+                             f"got {split_order!r}")
+    if split_order == "significance" and (rank_exponents is None or lengths is None):
+        raise ParameterError("split_order='significance' needs rank_exponents "
+                             "and the links' lengths")
+    if n_segments is not None and not 1 <= n_segments <= n:
+        raise ParameterError(f"n_segments={n_segments} must be between 1 and the number of faces ({n})")
 
 
 class Natural:
@@ -387,6 +374,12 @@ def _next_split(front, split_order, n_segments, natural, stop_rule="skip", force
         if split_order == "area":
             return (-front.hierarchy.nodes[leaf].area, leaf)
         c = front.candidate(leaf)
+        if split_order == "significance":
+            share = front.smaller_side(leaf) / front.hierarchy.nodes[0].area \
+                if c.mask is not None else 1.0
+            key = significance_of(c.ratio, c.crease, share, front.rule.significance) \
+                if c.kind != "component" else 0.0
+            return ((c.kind == "forced") if forced_last else False, key, leaf)
         return ((c.kind == "forced") if forced_last else False, c.ratio, leaf)
 
     order = sorted(front.leaves, key=priority)

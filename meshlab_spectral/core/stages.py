@@ -325,7 +325,8 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
             stop_rule=params["stop_rule"], one_hierarchy=bool(params["one_hierarchy"]),
             near_tie=float(params["near_tie"]),
             directions=int(params["directions"]), significance=params["significance"],
-            max_significance=float(params["max_significance"]))
+            max_significance=float(params["max_significance"]),
+            rank_exponents=params["rank_exponents"])
 
     coarse = None
     # Coarsen only when every requested part can still hold many aggregates.
@@ -342,8 +343,9 @@ def cut_hierarchy(graph_, areas, total_area, n_segments, face_groups, params, se
             # full-size lengths matrix for each of them was the probes' largest cost).
             m = c.adjacency.shape[0]
             faces = np.bincount(c.groups, weights=base_faces, minlength=m).astype(np.int64)
+            ranked = params["split_order"] == "significance"  # (the lengths rank the cuts)
             return recurse(c.adjacency, c.area, c.volume,
-                           None if probe else aggregate_graph(plain, c.groups, m),
+                           None if probe and not ranked else aggregate_graph(plain, c.groups, m),
                            faces, count, report=not probe)
 
         watch.lap("coarsen")
