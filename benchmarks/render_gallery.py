@@ -10,11 +10,9 @@ Usage::
 
 import argparse
 import csv
-import glob
 import os
 import sys
 
-import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

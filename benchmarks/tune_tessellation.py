@@ -16,8 +16,6 @@ import json
 import os
 import sys
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(__file__))
 from split import split_ids  # noqa: E402
 from tessellation import VARIANTS, consistency, summarize_values  # noqa: E402
