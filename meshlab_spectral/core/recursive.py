@@ -83,6 +83,10 @@ class Frontier:
         mask = self.candidate(leaf).mask
         return min(float(area[mask].sum()), float(area[~mask].sum()))
 
+    def share(self, leaf):
+        """The smaller side's share of the whole surface's area (:func:`significance_of`)."""
+        return self.smaller_side(leaf) / self.hierarchy.nodes[0].area
+
     def _subgraph(self, leaf):
         if leaf not in self._subgraphs:
             idx = self.hierarchy.nodes[leaf].faces
@@ -286,8 +290,7 @@ class Natural:
             return False
         if self.significance is None:
             return c.kind == "cut" and c.score <= self.max_score
-        share = front.smaller_side(leaf) / front.hierarchy.nodes[0].area
-        return significance_of(c.score, c.crease, share, self.significance) \
+        return significance_of(c.score, c.crease, front.share(leaf), self.significance) \
             <= self.max_significance
 
 
@@ -375,10 +378,9 @@ def _next_split(front, split_order, n_segments, natural, stop_rule="skip", force
             return (-front.hierarchy.nodes[leaf].area, leaf)
         c = front.candidate(leaf)
         if split_order == "significance":
-            share = front.smaller_side(leaf) / front.hierarchy.nodes[0].area \
-                if c.mask is not None else 1.0
-            key = significance_of(c.ratio, c.crease, share, front.rule.significance) \
-                if c.kind != "component" else 0.0
+            key = 0.0 if c.kind == "component" else significance_of(
+                c.ratio, c.crease, front.share(leaf) if c.mask is not None else 1.0,
+                front.rule.significance)
             return ((c.kind == "forced") if forced_last else False, key, leaf)
         return ((c.kind == "forced") if forced_last else False, c.ratio, leaf)
 
