@@ -316,3 +316,13 @@ def test_face_signals_reuse_the_graphs_dihedral_angles():
     assert np.array_equal(own.shape_index, shared.shape_index, equal_nan=True)
     assert np.array_equal(own.field_at(0.006, concave=True).vertex_tensor,
                           shared.field_at(0.006, concave=True).vertex_tensor)
+
+
+def test_a_heat_operator_of_another_mesh_is_refused():
+    v, f, _ = synthetic.torus(n_major=24, n_minor=12)
+    other = heat.HeatOperator(*synthetic.torus(n_major=12, n_minor=12)[:2])
+    q = np.ones((len(v), 1))
+    with pytest.raises(ValueError, match="another mesh"):
+        heat.heat_step(v, f, q, 0.5, operator=other)
+    own = heat.HeatOperator(v, f)
+    assert np.allclose(heat.heat_step(v, f, q, 0.5, operator=own), heat.heat_step(v, f, q, 0.5))

@@ -79,7 +79,8 @@ def corner_cotangents(vertices: ArrayLike, faces: ArrayLike,
         # The three edge vectors of every face once (corner i to corner i + 1): the two
         # sides at a corner are one of them and another one negated, exactly the
         # differences v[b] - v[a] and v[c] - v[a] (negation is exact). A block of faces
-        # at a time: the gathers stay small (2.4M faces: 331 -> 60 MiB at the peak).
+        # at a time: the gathers stay small (2.4M faces: 331 -> 109 MiB at the peak, the
+        # 55 MiB result included; tracemalloc).
         corner = [v[f[rows, i]] for i in range(3)]
         edge = [corner[(i + 1) % 3] - corner[i] for i in range(3)]
         twice = (np.linalg.norm(np.cross(edge[0], -edge[2]), axis=1) if a is None
@@ -190,6 +191,11 @@ def heat_step(vertices: ArrayLike, faces: ArrayLike, q: ArrayLike, radius: float
 
     op = HeatOperator(vertices, faces, areas) if operator is None else operator
     v, f = op.vertices, op.faces
+    if operator is not None and (v.shape[0] != np.shape(vertices)[0]
+                                 or f.shape[0] != np.shape(faces)[0]):
+        raise ValueError(f"the heat operator is of another mesh ({v.shape[0]} vertices, "
+                         f"{f.shape[0]} faces; this one {np.shape(vertices)[0]} and "
+                         f"{np.shape(faces)[0]})")
     mass = op.mass
     t = 0.5 * float(radius) ** 2
     if v.shape[0] <= (EXACT_MAX_VERTICES if exact_max is None else exact_max):
@@ -284,8 +290,8 @@ def _conductances(v, faces, cotangents, cells, m, centre):
     f = np.asarray(faces, np.int64)
     cot = np.asarray(cotangents, np.float64)
     # (Cell ids as int32 where they fit, and every temporary dropped once used: with the
-    # others below, the bend field's step at 2.4M faces peaks 281 MiB above its inputs,
-    # not 722; tracemalloc.)
+    # others below, the bend field's step at 2.4M faces peaks about 280 MiB above its
+    # inputs, not 722; tracemalloc.)
     ids = cells.astype(np.int32) if m < np.iinfo(np.int32).max else cells
     crossing = [(ids[f[:, (k + 1) % 3]] != ids[f[:, (k + 2) % 3]]) & (cot[:, k] > 0)
                 for k in range(3)]

@@ -213,8 +213,8 @@ def surface_curvature(vertices: ArrayLike, faces: ArrayLike, edges: ArrayLike,
     areas : (n_faces,) float array, optional.
     normals : (n_faces, 3) float array of unit normals, optional.
     exact_max : int, meshes of up to this many vertices get the exact heat step,
-        larger ones :func:`.heat.coarse_heat_step` on cells of a quarter of ``radius``
-        (default :data:`.heat.EXACT_MAX_VERTICES`).
+        larger ones :func:`.heat.coarse_heat_step` on cells of
+        :data:`.heat.CELL_FRACTION` of ``radius`` (default :data:`.heat.EXACT_MAX_VERTICES`).
     operator : :class:`.heat.HeatOperator`, optional, the mesh's, when the caller
         shares it with other fields.
 
